@@ -469,8 +469,10 @@ mod tests {
 
     #[test]
     fn mount_residual_adds_a_constant_rotation() {
-        let mut params = ChainParams::default();
-        params.mount_ins = Vector3::new(0.0, 0.0, as_to_rad(20.0));
+        let params = ChainParams {
+            mount_ins: Vector3::new(0.0, 0.0, as_to_rad(20.0)),
+            ..Default::default()
+        };
         let chain = Chain::new(&params, &Carrier::default());
         for t in [-80.0, 0.0, 45.0] {
             let e = chain.nav_errors(&Pose::from_deg(10.0, 20.0, t));
