@@ -13,4 +13,7 @@
 #![warn(missing_docs)]
 
 pub mod bench;
+pub mod geocom;
 pub mod model;
+pub mod pty;
+pub mod theodolite;
