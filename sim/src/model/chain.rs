@@ -289,8 +289,15 @@ impl Chain {
     /// The nav-frame transfer errors only: the hot path of sweeps and Monte Carlo draws.
     #[inline]
     pub fn nav_errors(&self, pose: &Pose) -> NavErrors {
+        self.nav_errors_with_nominal(pose, &self.p_nominal(pose))
+    }
+
+    /// [`Chain::nav_errors`] with the nominal chain `P̂` of the pose precomputed: it depends only
+    /// on the pose and the known calibration, so Monte Carlo draws share it.
+    #[inline]
+    pub fn nav_errors_with_nominal(&self, pose: &Pose, p_hat: &Matrix3<f64>) -> NavErrors {
         let (p, c_i_b) = self.p_true_and_ins(pose);
-        let p_hat = self.p_nominal(pose);
+        let p_hat = *p_hat;
         let c_n_b = c_i_b * self.case_from_nav;
         let c_n_s = p * c_n_b;
         let e_s = log_neg_skew(&(p_hat * p.transpose()));

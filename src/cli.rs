@@ -1,0 +1,171 @@
+//! Command-line interface: flags as typed (clap derive). Validation into run configurations
+//! happens in the subcommand modules, so that parsing stays testable with `try_parse_from`.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+/// shaftcal: shaft (axis) calibration of a semi-platform INS/CNS unit on a test bench.
+#[derive(Debug, Parser)]
+#[command(name = "shaftcal", version, about, long_about = None)]
+pub struct Cli {
+    /// The subcommand.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// The error model: batch evaluation and the transfer-error budget.
+    #[command(subcommand)]
+    Model(ModelCommand),
+}
+
+/// `shaftcal model ...`
+#[derive(Debug, Subcommand)]
+pub enum ModelCommand {
+    /// Evaluate a JSON batch of model cases (model-eval.md); FILE or standard input.
+    Eval {
+        /// The JSON document; `-` or absent reads standard input.
+        file: Option<PathBuf>,
+    },
+    /// The paper's section-5 budget with the corrected model, and an optional Monte Carlo.
+    Budget(BudgetArgs),
+}
+
+/// Flags of `shaftcal model budget`. Each overrides the TOML file, which overrides the defaults
+/// (the paper's section-5 parameters).
+#[derive(Debug, Args, Default)]
+pub struct BudgetArgs {
+    /// TOML file with the budget parameters (see bench-configs/budget-paper.toml).
+    #[arg(long, short)]
+    pub config: Option<PathBuf>,
+    /// Output folder for CSV, JSON, SVG plots and summary.txt.
+    #[arg(long, short, default_value = "out/budget")]
+    pub out: PathBuf,
+    /// INS azimuth shaft tilt t1,t2 [arcsec].
+    #[arg(long, value_name = "T1,T2", value_parser = parse_vec::<2>, allow_hyphen_values = true)]
+    pub eps_beta_as: Option<[f64; 2]>,
+    /// Star azimuth shaft tilt t1,t2 [arcsec].
+    #[arg(long, value_name = "T1,T2", value_parser = parse_vec::<2>, allow_hyphen_values = true)]
+    pub eps_gamma_as: Option<[f64; 2]>,
+    /// Pitch shaft tilt kappa,i [arcsec].
+    #[arg(long, value_name = "KAPPA,I", value_parser = parse_vec::<2>, allow_hyphen_values = true)]
+    pub eps_theta_as: Option<[f64; 2]>,
+    /// INS mount residual x,y,z [arcsec].
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec::<3>, allow_hyphen_values = true)]
+    pub mount_ins_as: Option<[f64; 3]>,
+    /// Star mount residual x,y,z [arcsec].
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_vec::<3>, allow_hyphen_values = true)]
+    pub mount_star_as: Option<[f64; 3]>,
+    /// Known calibration offsets rho_x [arcsec], rho_y [arcsec], dH_z [deg].
+    #[arg(long, value_name = "RHOX,RHOY,DHZ", value_parser = parse_vec::<3>, allow_hyphen_values = true)]
+    pub calib: Option<[f64; 3]>,
+    /// Static carrier attitude roll,pitch,heading [deg].
+    #[arg(long, value_name = "R,P,H", value_parser = parse_vec::<3>, allow_hyphen_values = true)]
+    pub carrier_deg: Option<[f64; 3]>,
+    /// Points of the pitch sweep.
+    #[arg(long)]
+    pub points: Option<usize>,
+    /// Pitch sweep range FROM,TO [deg].
+    #[arg(long, value_name = "FROM,TO", value_parser = parse_vec::<2>, allow_hyphen_values = true)]
+    pub theta_range_deg: Option<[f64; 2]>,
+    /// Azimuth schedules as turns scales k (s = k (theta - theta0)), e.g. `1,2.25`; named A, B, ...
+    #[arg(long, value_name = "K,...", value_delimiter = ',')]
+    pub turns_scale: Option<Vec<f64>>,
+    /// Carrier roll = pitch values for Fig. 7 [deg], e.g. `0,10,20,30`.
+    #[arg(long, value_name = "DEG,...", value_delimiter = ',')]
+    pub carrier_tilts_deg: Option<Vec<f64>>,
+    /// The schedule (by name) for Fig. 7 and the Monte Carlo.
+    #[arg(long)]
+    pub reference_schedule: Option<String>,
+    /// Run a Monte Carlo of N draws.
+    #[arg(long, value_name = "N")]
+    pub monte_carlo: Option<usize>,
+    /// Monte Carlo seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Monte Carlo 1-sigma of the INS azimuth tilt t1,t2 [arcsec].
+    #[arg(long, value_name = "S1,S2", value_parser = parse_vec::<2>)]
+    pub sigma_eps_beta_as: Option<[f64; 2]>,
+    /// Monte Carlo 1-sigma of the star azimuth tilt t1,t2 [arcsec].
+    #[arg(long, value_name = "S1,S2", value_parser = parse_vec::<2>)]
+    pub sigma_eps_gamma_as: Option<[f64; 2]>,
+    /// Monte Carlo 1-sigma of the pitch tilt kappa,i [arcsec].
+    #[arg(long, value_name = "S1,S2", value_parser = parse_vec::<2>)]
+    pub sigma_eps_theta_as: Option<[f64; 2]>,
+    /// Monte Carlo 1-sigma of the INS mount residual [arcsec].
+    #[arg(long, value_name = "SX,SY,SZ", value_parser = parse_vec::<3>)]
+    pub sigma_mount_ins_as: Option<[f64; 3]>,
+    /// Monte Carlo 1-sigma of the star mount residual [arcsec].
+    #[arg(long, value_name = "SX,SY,SZ", value_parser = parse_vec::<3>)]
+    pub sigma_mount_star_as: Option<[f64; 3]>,
+    /// Threads for the Monte Carlo (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Print the result as JSON on standard output instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Parse `a,b[,c]` into a fixed-size array of finite numbers.
+fn parse_vec<const N: usize>(s: &str) -> Result<[f64; N], String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != N {
+        return Err(format!(
+            "expected {N} comma-separated numbers, got {} in `{s}`",
+            parts.len()
+        ));
+    }
+    let mut out = [0.0; N];
+    for (k, p) in parts.iter().enumerate() {
+        let v: f64 = p
+            .parse()
+            .map_err(|_| format!("`{p}` is not a number (in `{s}`)"))?;
+        if !v.is_finite() {
+            return Err(format!("`{p}` is not a finite number"));
+        }
+        out[k] = v;
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn budget_flags_parse() {
+        let cli = Cli::try_parse_from([
+            "shaftcal",
+            "model",
+            "budget",
+            "--eps-theta-as",
+            "-3,7",
+            "--turns-scale",
+            "1,2.25",
+            "--monte-carlo",
+            "1000",
+        ])
+        .unwrap();
+        let Command::Model(ModelCommand::Budget(b)) = cli.command else {
+            panic!("not budget")
+        };
+        assert_eq!(b.eps_theta_as, Some([-3.0, 7.0]));
+        assert_eq!(b.turns_scale, Some(vec![1.0, 2.25]));
+        assert_eq!(b.monte_carlo, Some(1000));
+    }
+
+    #[test]
+    fn bad_vector_is_a_clear_error() {
+        let err = Cli::try_parse_from(["shaftcal", "model", "budget", "--eps-beta-as", "1,x"])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("`x` is not a number"), "{err}");
+        let err = Cli::try_parse_from(["shaftcal", "model", "budget", "--calib", "1,2"])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("expected 3"), "{err}");
+    }
+}
