@@ -17,5 +17,6 @@ pub mod calibration;
 pub mod cli;
 pub mod can;
 pub mod canopen;
+pub mod geocom;
 pub mod model_eval;
 pub mod plot;

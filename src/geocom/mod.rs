@@ -1,0 +1,40 @@
+//! Leica GeoCOM over RS-232: the driver for the bench theodolites (`geocom.md`).
+//!
+//! Layers, from the wire up:
+//! * [`frame`]: pure request encoding, reply parsing, typed values, CRC-16/ARC;
+//! * [`codec`]: the bounded, resynchronising line codec (`tokio_util::codec`);
+//! * [`request`]: one type per RPC, with its reply parser and timeout class;
+//! * [`client`]: the async client over any `AsyncRead + AsyncWrite` stream, with per-RPC
+//!   timeouts, retries, transaction-id checks and the per-exchange record;
+//! * [`consts`]: named RPC numbers and return codes; [`error`]: the error types.
+//!
+//! ```no_run
+//! # async fn demo() -> Result<(), shaftcal::geocom::Error> {
+//! use shaftcal::geocom::{Client, ClientOptions, InclineMode, NoOperator};
+//!
+//! let mut theo = Client::open("/dev/ttyUSB0", 19200, ClientOptions::default()).await?;
+//! let info = theo.identify().await?;
+//! println!("{} #{}", info.name, info.serial);
+//! let pair = theo.measure_two_face(InclineMode::Measure, &mut NoOperator).await?;
+//! println!("Hz {} Z {}", pair.hz(), pair.zenith());
+//! # Ok(()) }
+//! ```
+
+pub mod client;
+pub mod codec;
+pub mod consts;
+pub mod error;
+pub mod frame;
+pub mod request;
+
+pub use client::{
+    Client, ClientOptions, Exchange, InstrumentInfo, NoOperator, Operator, Outcome, Response,
+    TwoFace, Warning,
+};
+pub use consts::{grc, rpc};
+pub use error::{Error, InstrumentError, LinkError, OperatorError};
+pub use frame::{DecodeError, FrameError, Reply, Value};
+pub use request::{
+    AngleComplete, AngleCorrections, Angles, DeviceConfig, Face, InclineMode, PosMode, Request,
+    TimeoutClass, Version,
+};
