@@ -31,8 +31,9 @@ fn model_eval(file: Option<std::path::PathBuf>) -> anyhow::Result<ExitCode> {
     let text = match file.as_deref() {
         None => read_stdin()?,
         Some(p) if p.as_os_str() == "-" => read_stdin()?,
-        Some(p) => std::fs::read_to_string(p)
-            .with_context(|| format!("cannot read {}", p.display()))?,
+        Some(p) => {
+            std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?
+        }
     };
     match shaftcal::model_eval::eval_document(&text) {
         Ok(out) => {
@@ -127,8 +128,16 @@ fn apply_overrides(cfg: &mut BudgetConfig, a: &BudgetArgs) {
                 gamma_sign: -1.0,
             })
             .collect();
-        if !cfg.schedules.iter().any(|s| s.name == cfg.reference_schedule) {
-            cfg.reference_schedule = cfg.schedules.last().map(|s| s.name.clone()).unwrap_or_default();
+        if !cfg
+            .schedules
+            .iter()
+            .any(|s| s.name == cfg.reference_schedule)
+        {
+            cfg.reference_schedule = cfg
+                .schedules
+                .last()
+                .map(|s| s.name.clone())
+                .unwrap_or_default();
         }
     }
     if let Some(t) = &a.carrier_tilts_deg {

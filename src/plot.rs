@@ -175,7 +175,11 @@ fn axes(out: &mut String, f: &Frame, title: &str, x_label: &str, y_label: &str) 
 impl LinePlot {
     /// Render to an SVG document.
     pub fn to_svg(&self) -> String {
-        let (x0, x1) = bounds(self.series.iter().flat_map(|s| s.points.iter().map(|p| p.0)));
+        let (x0, x1) = bounds(
+            self.series
+                .iter()
+                .flat_map(|s| s.points.iter().map(|p| p.0)),
+        );
         let (y0, y1) = bounds(
             self.series
                 .iter()
@@ -199,7 +203,11 @@ impl LinePlot {
         for (k, s) in self.series.iter().enumerate() {
             let color = COLORS[k % COLORS.len()];
             if s.markers {
-                for &(x, y) in s.points.iter().filter(|p| p.0.is_finite() && p.1.is_finite()) {
+                for &(x, y) in s
+                    .points
+                    .iter()
+                    .filter(|p| p.0.is_finite() && p.1.is_finite())
+                {
                     let _ = write!(
                         out,
                         r#"<circle cx="{:.1}" cy="{:.1}" r="2.5" fill="{color}"/>"#,
@@ -318,7 +326,10 @@ mod tests {
 
     #[test]
     fn ticks_are_round_and_cover_the_range() {
-        assert_eq!(ticks(-80.0, 80.0, 8), vec![-80., -60., -40., -20., 0., 20., 40., 60., 80.]);
+        assert_eq!(
+            ticks(-80.0, 80.0, 8),
+            vec![-80., -60., -40., -20., 0., 20., 40., 60., 80.]
+        );
         let t = ticks(0.0, 7.3, 6);
         assert_eq!(t.first(), Some(&0.0));
         assert!(t.last().unwrap() <= &7.3);

@@ -145,10 +145,7 @@ impl BudgetConfig {
     /// Parse TOML text; `path` names the source in errors.
     pub fn from_toml(text: &str, path: &str) -> Result<Self, ConfigError> {
         let cfg: BudgetConfig = toml::from_str(text).map_err(|e| {
-            let (line, column) = e
-                .span()
-                .map(|s| line_col(text, s.start))
-                .unwrap_or((1, 1));
+            let (line, column) = e.span().map(|s| line_col(text, s.start)).unwrap_or((1, 1));
             ConfigError::Parse {
                 path: path.to_string(),
                 line,
@@ -207,8 +204,7 @@ impl BudgetConfig {
             return bad("schedules", "give at least one schedule".into());
         }
         for (k, s) in self.schedules.iter().enumerate() {
-            if !s.turns_scale.is_finite() || !s.beta_sign.is_finite() || !s.gamma_sign.is_finite()
-            {
+            if !s.turns_scale.is_finite() || !s.beta_sign.is_finite() || !s.gamma_sign.is_finite() {
                 return bad(
                     &format!("schedules[{k}]"),
                     "turns_scale and signs must be finite".into(),
@@ -264,7 +260,10 @@ impl BudgetConfig {
 pub fn line_col(text: &str, offset: usize) -> (usize, usize) {
     let before = &text[..offset.min(text.len())];
     let line = before.matches('\n').count() + 1;
-    let column = before.rfind('\n').map_or(before.len(), |p| before.len() - p - 1) + 1;
+    let column = before
+        .rfind('\n')
+        .map_or(before.len(), |p| before.len() - p - 1)
+        + 1;
     (line, column)
 }
 
@@ -304,7 +303,12 @@ mod tests {
             reference_schedule: "C".into(),
             ..Default::default()
         };
-        assert!(c.validate().unwrap_err().to_string().contains("reference_schedule"));
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("reference_schedule")
+        );
         c.reference_schedule = "A".into();
         c.grid.to_deg = 95.0;
         assert!(c.validate().unwrap_err().to_string().starts_with("grid"));

@@ -123,7 +123,11 @@ fn argmax(v: &[f64]) -> usize {
         .map_or(0, |(k, _)| k)
 }
 
-fn schedule_curves(cfg: &BudgetConfig, params: &ParamsArcsec, schedule: &Schedule) -> ScheduleCurves {
+fn schedule_curves(
+    cfg: &BudgetConfig,
+    params: &ParamsArcsec,
+    schedule: &Schedule,
+) -> ScheduleCurves {
     let chain = Chain::new(&params.to_rad(), &Carrier::from_deg(cfg.carrier_deg));
     let poses = cfg.grid.poses(schedule);
     let mut c = ScheduleCurves {
@@ -319,12 +323,12 @@ fn claim_check(
         ),
     });
     statements.push(format!(
-        "Budget arithmetic: the root-sum-square {:.2}\" {} {:.0}\" only if each residual went into heading with unit gain, which the geometry contradicts.",
+        "Budget arithmetic: the root-sum-square of the residuals is {:.2}\" ({} {:.0}\"); a heading error of that size needs every residual to go into heading with unit gain, which the geometry contradicts.",
         residual_rss_as,
         if residual_rss_as >= claim_as {
-            "exceeds"
+            "at or above"
         } else {
-            "stays below"
+            "below"
         },
         claim_as
     ));
@@ -364,7 +368,11 @@ mod tests {
         assert!((c.tan_law_reaches_claim_at_deg - 55.0).abs() < 0.05);
         // The azimuth tilts' level errors add to the star heading through tan θ: earlier than 55°.
         assert!(c.star_heading_reaches_claim_at_deg.unwrap() < 55.0);
-        assert!((c.free_direction_max_heading_as - 9.0).abs() < 0.05, "{}", c.free_direction_max_heading_as);
+        assert!(
+            (c.free_direction_max_heading_as - 9.0).abs() < 0.05,
+            "{}",
+            c.free_direction_max_heading_as
+        );
         // Schedule B reaches 10" between 20° (9.60") and 30° (10.41") of carrier tilt.
         let t = c.carrier_tilt_to_reach_claim_deg.unwrap();
         assert!(t > 20.0 && t < 30.0, "{t}");

@@ -129,7 +129,11 @@ fn draw_params(cfg: &BudgetConfig, index: u64) -> ParamsArcsec {
 
 /// One draw: the worst heading and level over the sweep, radians.
 #[inline]
-fn evaluate(params: &ParamsArcsec, carrier: &Carrier, poses: &[(Pose, Matrix3<f64>)]) -> (f64, f64) {
+fn evaluate(
+    params: &ParamsArcsec,
+    carrier: &Carrier,
+    poses: &[(Pose, Matrix3<f64>)],
+) -> (f64, f64) {
     let chain = Chain::new(&params.to_rad(), carrier);
     poses.iter().fold((0f64, 0f64), |(h, l), (pose, p_hat)| {
         let e = chain.nav_errors_with_nominal(pose, p_hat);
@@ -234,12 +238,19 @@ mod tests {
         let r = run(&c, 2);
         let expected = 5.0 * (2.0 / std::f64::consts::PI).sqrt() * 80f64.to_radians().sin();
         // Standard error of the mean: 5 · 0.6 / √4000 ≈ 0.05".
-        assert!((r.heading_to_ins.mean - expected).abs() < 0.2, "{} vs {expected}", r.heading_to_ins.mean);
+        assert!(
+            (r.heading_to_ins.mean - expected).abs() < 0.2,
+            "{} vs {expected}",
+            r.heading_to_ins.mean
+        );
     }
 
     #[test]
     fn percentiles_are_nearest_rank() {
         let s = Stats::of(&(1..=100).map(f64::from).collect::<Vec<_>>());
-        assert_eq!((s.p50, s.p90, s.p99, s.max, s.min), (50.0, 90.0, 99.0, 100.0, 1.0));
+        assert_eq!(
+            (s.p50, s.p90, s.p99, s.max, s.min),
+            (50.0, 90.0, 99.0, 100.0, 1.0)
+        );
     }
 }

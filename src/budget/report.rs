@@ -43,7 +43,14 @@ pub fn summary_text(budget: &Budget, mc: Option<&MonteCarlo>) -> String {
     let _ = writeln!(
         s,
         "{:<10} {:>6} {:>14} {:>9} {:>14} {:>9} {:>15} {:>13}",
-        "schedule", "k", "heading->INS", "at theta", "level->star", "at theta", "star Euler hdg", "star roll"
+        "schedule",
+        "k",
+        "heading->INS",
+        "at theta",
+        "level->star",
+        "at theta",
+        "star Euler hdg",
+        "star roll"
     );
     for r in &budget.summary {
         let _ = writeln!(
@@ -168,7 +175,8 @@ pub fn write_all(
     write(dir, "budget.json", &text, &mut written)?;
 
     let theta = &budget.theta_deg;
-    let xy = |v: &[f64]| -> Vec<(f64, f64)> { theta.iter().copied().zip(v.iter().copied()).collect() };
+    let xy =
+        |v: &[f64]| -> Vec<(f64, f64)> { theta.iter().copied().zip(v.iter().copied()).collect() };
     let fig5 = LinePlot {
         title: "Fig. 5: level error transferred to the star sensor (INS -> CNS)".into(),
         x_label: "star-sensor pitch theta [deg]".into(),
@@ -201,7 +209,10 @@ pub fn write_all(
             .into_iter()
             .filter(|p| p.1.abs() <= lim)
             .collect();
-        series.push(Series::markers("star Euler heading (tan law)", clipped));
+        series.push(Series::markers(
+            format!("star frame Euler heading, schedule {}", c.schedule),
+            clipped,
+        ));
     }
     let fig6 = LinePlot {
         title: "Fig. 6: heading error transferred to the INS (CNS -> INS)".into(),

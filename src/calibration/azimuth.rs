@@ -223,7 +223,11 @@ mod tests {
             .unwrap();
             let s_r = fit.sigma_unit[2].max(fit.sigma_unit[3]);
             assert!((s_r - sigma).abs() < 0.02, "{deg}°: σ {s_r}");
-            assert!((fit.cond - cond).abs() / cond < 0.1, "{deg}°: cond {}", fit.cond);
+            assert!(
+                (fit.cond - cond).abs() / cond < 0.1,
+                "{deg}°: cond {}",
+                fit.cond
+            );
         }
     }
 

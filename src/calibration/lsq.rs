@@ -44,7 +44,11 @@ pub fn solve(a: DMatrix<f64>, y: DVector<f64>) -> Result<LsqSolution, FitError> 
     let smin = s.min();
     if !(smin > RCOND_MIN * smax) {
         return Err(FitError::Singular {
-            cond: if smin > 0.0 { smax / smin } else { f64::INFINITY },
+            cond: if smin > 0.0 {
+                smax / smin
+            } else {
+                f64::INFINITY
+            },
         });
     }
     let (u, v_t) = match (&svd.u, &svd.v_t) {

@@ -39,7 +39,10 @@ pub fn fit_pitch_axis(
     az_readings_deg: &[f64],
 ) -> Result<PitchFit, FitError> {
     let n = thetas.len();
-    for (what, len) in [("faces", faces.len()), ("az_readings_deg", az_readings_deg.len())] {
+    for (what, len) in [
+        ("faces", faces.len()),
+        ("az_readings_deg", az_readings_deg.len()),
+    ] {
         if len != n {
             return Err(FitError::LengthMismatch {
                 what,
@@ -118,13 +121,21 @@ mod tests {
         // two faces σ_i = 0.083, σ_κ = 0.079, σ_v = 0.083.
         let th = nine();
         let one = fit_pitch_axis(&th, &[1; 9], &[0.0; 9]).unwrap();
-        assert!((one.sigma_unit[0] - 0.54).abs() < 0.01, "{:?}", one.sigma_unit);
+        assert!(
+            (one.sigma_unit[0] - 0.54).abs() < 0.01,
+            "{:?}",
+            one.sigma_unit
+        );
         assert!((one.sigma_unit[1] - 0.18).abs() < 0.01);
         assert!((one.sigma_unit[2] - 0.12).abs() < 0.01);
         let th2: Vec<f64> = th.iter().chain(&th).copied().collect();
         let faces: Vec<i8> = [1; 9].into_iter().chain([-1; 9]).collect();
         let two = fit_pitch_axis(&th2, &faces, &[0.0; 18]).unwrap();
-        assert!((two.sigma_unit[1] - 0.079).abs() < 0.005, "{:?}", two.sigma_unit);
+        assert!(
+            (two.sigma_unit[1] - 0.079).abs() < 0.005,
+            "{:?}",
+            two.sigma_unit
+        );
         assert!((two.sigma_unit[2] - 0.083).abs() < 0.005);
         assert!((two.sigma_unit[3] - 0.083).abs() < 0.005);
     }

@@ -15,5 +15,7 @@ pub mod rot;
 pub mod shaft;
 pub mod sweep;
 
-pub use chain::{Calib, Carrier, Chain, ChainParams, NavErrors, ParamsArcsec, Pose, TransferErrors};
+pub use chain::{
+    Calib, Carrier, Chain, ChainParams, NavErrors, ParamsArcsec, Pose, TransferErrors,
+};
 pub use shaft::ShaftKind;

@@ -37,10 +37,7 @@ impl AzimuthMirrorTruth {
             let q = ShaftKind::Azimuth.tilt_vector([wx, wy]);
             m = exp_neg_skew(&q).transpose() * m;
         }
-        [
-            m.x.atan2(m.z) + self.zero[0],
-            m.y.atan2(m.z) + self.zero[1],
-        ]
+        [m.x.atan2(m.z) + self.zero[0], m.y.atan2(m.z) + self.zero[1]]
     }
 }
 

@@ -156,7 +156,11 @@ mod tests {
         let fo = base_error_first_order(ShaftKind::Pitch, tilt, a).map(rad_to_as);
         assert_relative_eq!(
             ex,
-            Vector3::new(9.723693766958391, -0.00015517068835030893, 3.588246979718359),
+            Vector3::new(
+                9.723693766958391,
+                -0.00015517068835030893,
+                3.588246979718359
+            ),
             epsilon = 1e-4
         );
         assert_relative_eq!(

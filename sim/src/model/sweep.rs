@@ -153,8 +153,16 @@ mod tests {
         for (tilt, ea, eb) in [(10.0, 7.70, 8.20), (20.0, 8.24, 9.60), (30.0, 8.41, 10.41)] {
             let ca = sweep_max(&paper_chain([tilt, tilt, 0.0]), &grid.poses(&Schedule::a()));
             let cb = sweep_max(&paper_chain([tilt, tilt, 0.0]), &grid.poses(&Schedule::b()));
-            assert!((rad_to_as(ca.heading_to_ins) - ea).abs() < 0.01, "A {tilt}: {}", rad_to_as(ca.heading_to_ins));
-            assert!((rad_to_as(cb.heading_to_ins) - eb).abs() < 0.01, "B {tilt}: {}", rad_to_as(cb.heading_to_ins));
+            assert!(
+                (rad_to_as(ca.heading_to_ins) - ea).abs() < 0.01,
+                "A {tilt}: {}",
+                rad_to_as(ca.heading_to_ins)
+            );
+            assert!(
+                (rad_to_as(cb.heading_to_ins) - eb).abs() < 0.01,
+                "B {tilt}: {}",
+                rad_to_as(cb.heading_to_ins)
+            );
         }
     }
 }
