@@ -398,6 +398,38 @@ mod tests {
         ));
     }
 
+    proptest::proptest! {
+        /// Arbitrary text never panics the decoder: it is a document error or an answered case.
+        #[test]
+        fn arbitrary_text_never_panics(text in ".{0,200}") {
+            let _ = eval_document(&text);
+        }
+
+        /// Arbitrary inputs for every function are answered, never a panic, and the answer keeps
+        /// the case order.
+        #[test]
+        fn arbitrary_inputs_are_answered(
+            function in proptest::sample::select(vec![
+                "delta_h_eq1", "delta_h_from_raw", "level_offsets", "shaft_error", "transfer_exact",
+                "transfer_first_order", "paper_sweep_summary", "fit_azimuth_tilt", "fit_pitch_axis", "x",
+            ]),
+            keys in proptest::collection::vec(proptest::sample::select(vec![
+                "H1_deg", "H2_deg", "kind", "angle_deg", "tilt_as", "beta_deg", "gamma_deg", "theta_deg",
+                "params", "n", "turns_scale", "angles_deg", "readings_as", "thetas_deg", "faces",
+                "az_readings_deg", "sim", "bogus",
+            ]), 0..8),
+            values in proptest::collection::vec(r#"-?[1-9]?[0-9](\.[0-9])?|\[(-?[1-9]?[0-9], ?){0,3}-?[0-9]\]|\[\[1, 2\]\]|"(azimuth|pitch|x)"|true|null|\{\}"#, 8),
+
+        ) {
+            let body: Vec<String> = keys.iter().zip(&values).map(|(k, v)| format!("\"{k}\": {v}")).collect();
+            let doc = format!(r#"{{"cases": [{{"id": 7, "function": "{function}", "inputs": {{{}}}}}]}}"#, body.join(", "));
+            let out = eval_document(&doc);
+            proptest::prop_assert!(out.is_ok(), "{doc}");
+            let out = out.unwrap();
+            proptest::prop_assert_eq!(out.document["cases"][0]["id"].as_i64(), Some(7));
+        }
+    }
+
     #[test]
     fn one_face_pitch_fit_has_null_v() {
         let doc = r#"{"cases": [{"id": "p", "function": "fit_pitch_axis", "inputs": {
