@@ -615,3 +615,225 @@ fn gauss(rng: &mut ChaCha8Rng, sigma: f64) -> f64 {
         0.0
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geocom::fault::{ScheduledFault, Trigger};
+    use crate::theodolite::InstrumentErrors;
+    use nalgebra::Vector3;
+
+    fn device(cfg: TheodoliteConfig) -> Device {
+        let mut d = Device::new(cfg, ShaftState::default());
+        d.set_target(Some(Sighting::fixed(Vector3::new(1.0, 0.0, 0.0))));
+        d
+    }
+
+    fn quiet() -> TheodoliteConfig {
+        TheodoliteConfig {
+            errors: InstrumentErrors {
+                sigma: 0.0,
+                sigma_incline: 0.0,
+                ..InstrumentErrors::default()
+            },
+            ..TheodoliteConfig::default()
+        }
+    }
+
+    fn ask(d: &mut Device, line: &str, now: Duration) -> Vec<Emit> {
+        d.handle_line(&Line::Text(line.as_bytes().to_vec()), now)
+    }
+
+    fn text(emits: &[Emit]) -> Vec<(Duration, String)> {
+        emits
+            .iter()
+            .filter_map(|e| match e {
+                Emit::Write { at, bytes } => Some((*at, String::from_utf8_lossy(bytes).into())),
+                Emit::Disconnect { .. } => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn answers_the_manual_examples() {
+        let mut d = device(quiet());
+        let t = Duration::ZERO;
+        assert_eq!(
+            text(&ask(&mut d, "%R1Q,0:", t)),
+            [(t, "%R1P,0,0:0\r\n".into())]
+        );
+        assert_eq!(
+            text(&ask(&mut d, "%R1Q,0,11,28925:", t)),
+            [(t, "%R1P,0,11,22896:0\r\n".into())]
+        );
+        assert_eq!(
+            text(&ask(&mut d, "%R1Q,5004,14:", t)),
+            [(t, "%R1P,0,14:0,\"TM30\"\r\n".into())]
+        );
+        assert_eq!(
+            text(&ask(&mut d, "%R1Q,2107,12:1", t)),
+            [(t, "%R1P,0,12:0,0.0,1.570796326794897\r\n".into())]
+        );
+    }
+
+    #[test]
+    fn malformed_lines_get_the_documented_codes() {
+        let mut d = device(quiet());
+        let t = Duration::ZERO;
+        let one = |d: &mut Device, l: &str| text(&ask(d, l, t)).pop().map(|x| x.1);
+        assert_eq!(one(&mut d, "hello").as_deref(), Some("%R1P,3080,0:0\r\n"));
+        assert_eq!(
+            one(&mut d, "%R1Q,0,11,1:").as_deref(),
+            Some("%R1P,3101,11:0\r\n")
+        );
+        assert_eq!(
+            one(&mut d, "%R1Q,2019,3:").as_deref(),
+            Some("%R1P,0,3:3081\r\n")
+        );
+        assert_eq!(
+            one(&mut d, "%R1Q,2003,4:7").as_deref(),
+            Some("%R1P,0,4:2\r\n")
+        );
+        assert_eq!(one(&mut d, "%R1Q,0,-1:"), None);
+        assert_eq!(
+            one(&mut d, "%R1Q,0,32768:").as_deref(),
+            Some("%R1P,0,-32768:0\r\n")
+        );
+        assert_eq!(one(&mut d, "c").as_deref(), Some("?\r\n"));
+        assert_eq!(
+            text(&d.handle_line(&Line::Overrun, t)).pop().unwrap().1,
+            "%R1P,3100,0:0\r\n"
+        );
+    }
+
+    #[test]
+    fn positioning_and_face_change_take_motor_time() {
+        let mut d = device(TheodoliteConfig {
+            slew_rate: 30f64.to_radians(),
+            settle_time: 0.5,
+            ..quiet()
+        });
+        let e = ask(&mut d, "%R1Q,9028,1:0,0,0", Duration::ZERO);
+        let (at, reply) = text(&e).pop().unwrap();
+        assert_eq!(reply, "%R1P,0,1:0\r\n");
+        assert!((at.as_secs_f64() - 6.5).abs() < 1e-6, "{at:?}");
+        assert_eq!(d.face(), Face::II);
+        // The next request waits for the transit to finish (the instrument is synchronous).
+        let (at2, _) = text(&ask(&mut d, "%R1Q,2026,2:", Duration::from_secs(1)))
+            .pop()
+            .unwrap();
+        assert_eq!(at2, at);
+        // Beyond the 7 s AUT timeout the instrument gives up: AUT_TIMEOUT at 7 s.
+        d.config_mut().slew_rate = 10f64.to_radians();
+        let e = ask(&mut d, "%R1Q,9027,3:3.0,1.5,0,0,0", at);
+        let (at3, reply) = text(&e).pop().unwrap();
+        assert_eq!(reply, "%R1P,0,3:8704\r\n");
+        assert_eq!(at3, at + Duration::from_secs(7));
+    }
+
+    #[test]
+    fn non_motorized_and_unlicensed_refuse_aut() {
+        let mut d = device(TheodoliteConfig {
+            motorized: false,
+            ..quiet()
+        });
+        let r = text(&ask(&mut d, "%R1Q,9027,1:0.1,1.5,0,0,0", Duration::ZERO));
+        assert_eq!(r[0].1, "%R1P,0,1:8707\r\n");
+        assert_eq!(d.device_type() & 0x0004, 0);
+        let mut d = device(TheodoliteConfig {
+            aut_licence: false,
+            ..quiet()
+        });
+        let r = text(&ask(&mut d, "%R1Q,9027,1:0.1,1.5,0,0,0", Duration::ZERO));
+        assert_eq!(r[0].1, "%R1P,0,1:27\r\n");
+    }
+
+    #[test]
+    fn faults_shape_the_reply() {
+        let t = Duration::ZERO;
+        let mut d = device(quiet());
+        d.config_mut().faults = vec![
+            ScheduledFault::on_request(1, Fault::WrongTrId),
+            ScheduledFault::on_request(2, Fault::CorruptCrc),
+            ScheduledFault::on_request(3, Fault::Concatenate),
+            ScheduledFault::on_request(5, Fault::Incomplete),
+            ScheduledFault::on_request(
+                6,
+                Fault::Split {
+                    at: 4,
+                    gap: Duration::from_millis(10),
+                },
+            ),
+            ScheduledFault::on_request(
+                7,
+                Fault::Late {
+                    delay: Duration::from_secs(9),
+                },
+            ),
+            ScheduledFault::on_request(8, Fault::Disconnect),
+        ];
+        assert_eq!(text(&ask(&mut d, "%R1Q,0,5:", t))[0].1, "%R1P,0,6:0\r\n");
+        let bad = text(&ask(&mut d, "%R1Q,0,6:", t))[0].1.clone();
+        assert!(bad.starts_with("%R1P,0,6,") && bad != "%R1P,0,6,34666:0\r\n");
+        assert!(ask(&mut d, "%R1Q,0,7:", t).is_empty());
+        assert_eq!(
+            text(&ask(&mut d, "%R1Q,0,8:", t))[0].1,
+            "%R1P,0,7:0\r\n%R1P,0,8:0\r\n"
+        );
+        assert_eq!(
+            text(&ask(&mut d, "%R1Q,2107,9:0", t))[0].1,
+            "%R1P,0,9:0\r\n"
+        );
+        let split = text(&ask(&mut d, "%R1Q,0,10:", t));
+        assert_eq!(split[0], (t, "%R1P".into()));
+        assert_eq!(split[1], (Duration::from_millis(10), ",0,10:0\r\n".into()));
+        assert_eq!(
+            text(&ask(&mut d, "%R1Q,0,11:", t))[0].0,
+            Duration::from_secs(9)
+        );
+        assert_eq!(
+            ask(&mut d, "%R1Q,0,12:", t),
+            vec![Emit::Disconnect { at: t }]
+        );
+        // One-shot faults are spent; recurring ones stay.
+        assert!(d.config().faults.is_empty());
+        d.config_mut().faults.push(ScheduledFault {
+            trigger: Trigger::EveryRpc { rpc: 0 },
+            fault: Fault::NoReply,
+        });
+        assert!(ask(&mut d, "%R1Q,0,13:", t).is_empty());
+        assert!(ask(&mut d, "%R1Q,0,14:", t).is_empty());
+    }
+
+    #[test]
+    fn noise_is_seeded_and_within_sigma() {
+        let read = |seed| {
+            let mut d = device(TheodoliteConfig {
+                seed,
+                ..TheodoliteConfig::default()
+            });
+            (0..200)
+                .map(|_| d.measure(Duration::ZERO).v - PI / 2.0)
+                .collect::<Vec<_>>()
+        };
+        let a = read(7);
+        assert_eq!(a, read(7));
+        assert_ne!(a, read(8));
+        let sigma = InstrumentErrors::default().sigma;
+        let rms = (a.iter().map(|x| x * x).sum::<f64>() / a.len() as f64).sqrt();
+        assert!((rms / sigma - 1.0).abs() < 0.2, "{}", rms / sigma);
+    }
+
+    #[test]
+    fn target_outside_the_field_reads_the_pointing() {
+        let mut d = device(quiet());
+        d.set_target(Some(Sighting::fixed(Vector3::new(0.0, 1.0, 0.0))));
+        let r = d.measure(Duration::ZERO);
+        assert!((r.hz - PI / 2.0).abs() < 1e-12);
+        // The target jumps far away (the shaft turned): the circles read where the telescope is.
+        let far = Sighting::fixed(Vector3::new(1.0, 0.0, 0.0));
+        d.target = Some(far);
+        let r = d.measure(Duration::ZERO);
+        assert!((r.hz - PI / 2.0).abs() < 1e-12);
+    }
+}

@@ -126,10 +126,11 @@ pub async fn serve<T: AsyncRead + AsyncWrite + Unpin>(
             };
             let mut now = Instant::now();
             if let Some(baud) = baud {
+                // The request is complete once its last byte would have arrived; the instrument
+                // starts on it then. No need to wait here: the reply's deadline includes it.
                 rx_clock = rx_clock.max(head_arrival) + wire_time(before - buf.len(), baud);
                 head_arrival = last_read;
                 now = now.max(rx_clock);
-                sleep_until(now).await;
             }
             let emits = sim.with(|d| d.handle_line(&line, now - start));
             for emit in emits {
@@ -140,12 +141,12 @@ pub async fn serve<T: AsyncRead + AsyncWrite + Unpin>(
                             deadline = deadline.max(tx_free) + wire_time(bytes.len(), baud);
                             tx_free = deadline;
                         }
-                        sleep_until(deadline).await;
+                        wait_until(deadline, baud.is_some()).await;
                         io.write_all(&bytes).await?;
                         io.flush().await?;
                     }
                     Emit::Disconnect { at } => {
-                        sleep_until(start + at).await;
+                        wait_until(start + at, false).await;
                         return Ok(ServeEnd::Disconnected);
                     }
                 }
@@ -159,6 +160,34 @@ pub async fn serve<T: AsyncRead + AsyncWrite + Unpin>(
         if was_empty {
             head_arrival = last_read;
         }
+    }
+}
+
+/// Wait until `deadline` (tokio time). Deadlines already passed return at once (a tokio sleep
+/// would still wait for the next timer tick). With `precise`, the last 2 ms are slept on a
+/// blocking thread, because tokio's timer fires up to a millisecond late, which is 8 % of a
+/// GetAngle exchange at 115200 baud.
+async fn wait_until(deadline: Instant, precise: bool) {
+    const FINE: Duration = Duration::from_millis(2);
+    let now = Instant::now();
+    if deadline <= now {
+        return;
+    }
+    if !precise {
+        sleep_until(deadline).await;
+        return;
+    }
+    if deadline - now > FINE {
+        sleep_until(deadline - FINE).await;
+    }
+    let rest = deadline.saturating_duration_since(Instant::now());
+    if !rest.is_zero() {
+        let _ = tokio::task::spawn_blocking(move || std::thread::sleep(rest)).await;
+    }
+    // In real time the deadline has passed now. Under a paused test clock the blocking sleep did
+    // not move tokio's clock, so finish on it (this also never spins).
+    if Instant::now() < deadline {
+        sleep_until(deadline).await;
     }
 }
 
@@ -197,4 +226,48 @@ pub fn serve_pty_with(theodolite: SimTheodolite) -> io::Result<PtyServer> {
         theodolite,
         task,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tokio::io::AsyncBufReadExt;
+
+    #[tokio::test(start_paused = true)]
+    async fn wire_time_emulation_in_virtual_time() {
+        let cfg = TheodoliteConfig {
+            wire_baud: Some(9600),
+            ..TheodoliteConfig::default()
+        };
+        let (client, server) = tokio::io::duplex(1024);
+        tokio::spawn(serve(
+            server,
+            SimTheodolite::new(cfg, ShaftState::default()),
+        ));
+        let (rd, mut wr) = tokio::io::split(client);
+        let mut rd = tokio::io::BufReader::new(rd);
+        let request = b"\n%R1Q,5004,1:\r\n";
+        let t0 = Instant::now();
+        wr.write_all(request).await.unwrap();
+        let mut line = String::new();
+        rd.read_line(&mut line).await.unwrap();
+        assert_eq!(line, "%R1P,0,1:0,\"TM30\"\r\n");
+        let expect = wire_time(request.len() + line.len(), 9600);
+        let got = Instant::now() - t0;
+        assert!(
+            got >= expect && got < expect + Duration::from_millis(2),
+            "{got:?} vs {expect:?}"
+        );
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn serve_ends_on_eof() {
+        let (client, server) = tokio::io::duplex(64);
+        let task = tokio::spawn(serve(
+            server,
+            SimTheodolite::new(TheodoliteConfig::default(), ShaftState::default()),
+        ));
+        drop(client);
+        assert_eq!(task.await.unwrap().unwrap(), ServeEnd::Eof);
+    }
 }
