@@ -14,9 +14,10 @@ pub use shaftcal_sim as sim;
 
 pub mod budget;
 pub mod calibration;
-pub mod cli;
 pub mod can;
 pub mod canopen;
+pub mod cli;
+pub mod config;
 pub mod geocom;
 pub mod model_eval;
 pub mod plot;

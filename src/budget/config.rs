@@ -4,6 +4,8 @@ use serde::{Deserialize, Serialize};
 use shaftcal_sim::model::chain::ParamsArcsec;
 use shaftcal_sim::model::sweep::{PitchGrid, Schedule};
 
+use crate::config::span::line_col;
+
 /// Everything `shaftcal model budget` computes from. Defaults are the paper's section 5
 /// (error-model.md §7.1).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -254,17 +256,6 @@ impl BudgetConfig {
             .iter()
             .find(|s| s.name == self.reference_schedule)
     }
-}
-
-/// 1-based line and column of a byte offset.
-pub fn line_col(text: &str, offset: usize) -> (usize, usize) {
-    let before = &text[..offset.min(text.len())];
-    let line = before.matches('\n').count() + 1;
-    let column = before
-        .rfind('\n')
-        .map_or(before.len(), |p| before.len() - p - 1)
-        + 1;
-    (line, column)
 }
 
 #[cfg(test)]
