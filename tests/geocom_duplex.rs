@@ -471,3 +471,78 @@ async fn unknown_rpc_is_an_instrument_error() {
         .unwrap_err();
     assert_eq!(err.instrument_code(), Some(grc::COM_PROC_UNAVAIL));
 }
+
+/// A scripted instrument: for each request line, the reply to send (with `{t}` replaced by the
+/// request's transaction id), or `None` to stay silent.
+async fn scripted(io: DuplexStream, script: Vec<Option<&'static str>>) -> Vec<String> {
+    use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+    let (rd, mut wr) = tokio::io::split(io);
+    let mut rd = BufReader::new(rd);
+    let mut seen = Vec::new();
+    for step in script {
+        let mut line = String::new();
+        loop {
+            line.clear();
+            if rd.read_line(&mut line).await.unwrap() == 0 {
+                return seen;
+            }
+            if !line.trim().is_empty() {
+                break;
+            }
+        }
+        let req = line.trim().to_string();
+        let trid = req.split([',', ':']).nth(2).unwrap_or("0").to_string();
+        seen.push(req);
+        if let Some(reply) = step {
+            wr.write_all(reply.replace("{t}", &trid).as_bytes())
+                .await
+                .unwrap();
+        }
+    }
+    seen
+}
+
+#[tokio::test(start_paused = true)]
+async fn an_unreadable_request_is_retried_at_once() {
+    let (a, b) = tokio::io::duplex(4096);
+    let peer = tokio::spawn(scripted(
+        b,
+        vec![Some("%R1P,3080,0:0\r\n"), Some("%R1P,0,{t}:0,\"TM30\"\r\n")],
+    ));
+    let mut c = Client::new(a, opts());
+    let t0 = Instant::now();
+    let name = c
+        .call(&shaftcal::geocom::request::GetInstrumentName)
+        .await
+        .unwrap();
+    assert_eq!(name.value, "TM30");
+    // No timeout was waited out: the 3080 reply with TrId 0 was taken as ours.
+    assert_eq!(Instant::now(), t0);
+    let seen = peer.await.unwrap();
+    assert_eq!(seen, ["%R1Q,5004,1:", "%R1Q,5004,2:"]);
+    assert_eq!(
+        outcomes(&mut c),
+        vec![
+            Outcome::ComError {
+                code: grc::COM_CANT_DECODE_REQ
+            },
+            Outcome::Ok
+        ]
+    );
+}
+
+#[tokio::test(start_paused = true)]
+async fn transaction_ids_wrap_before_they_overflow() {
+    let (a, b) = tokio::io::duplex(1 << 16);
+    let script = vec![Some("%R1P,0,{t}:0\r\n"); 32_769];
+    let peer = tokio::spawn(scripted(b, script));
+    let mut c = Client::new(a, opts());
+    for _ in 0..32_769 {
+        c.call(&shaftcal::geocom::request::NullProc).await.unwrap();
+    }
+    let (log, _) = c.take_exchanges();
+    assert_eq!(log.last().unwrap().trid, 2);
+    assert!(log.iter().all(|e| (1..=32767).contains(&e.trid)));
+    drop(c);
+    assert_eq!(peer.await.unwrap().len(), 32_769);
+}

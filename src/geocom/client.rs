@@ -478,7 +478,10 @@ impl<T: AsyncRead + AsyncWrite + Unpin> Client<T> {
                     return Attempt::Retry(LinkError::Framing { rpc, error });
                 }
             };
-            if reply.trid != Some(i32::from(trid)) {
+            // A communication error with TrId 0 answers a request whose header the instrument
+            // could not read (geocom.md §6): it is ours.
+            let unreadable_request = reply.rc_com != grc::OK && reply.trid.unwrap_or(0) == 0;
+            if reply.trid != Some(i32::from(trid)) && !unreadable_request {
                 tracing::debug!(raw = %line.raw, expected = trid, "GeoCOM: discarded reply of another transaction");
                 *mismatch = Some(reply.trid.unwrap_or(0));
                 ex.discarded.push(line.raw);
@@ -645,6 +648,11 @@ impl<T: AsyncRead + AsyncWrite + Unpin> Client<T> {
             warnings,
         })
     }
+}
+
+/// Open `port`, connect and identify the instrument: what `shaftcal probe` prints.
+pub async fn probe(port: &str, baud: u32, opts: ClientOptions) -> Result<InstrumentInfo, Error> {
+    Client::open(port, baud, opts).await?.identify().await
 }
 
 fn optional<T>(r: Result<Response<T>, Error>) -> Result<Option<T>, Error> {

@@ -29,7 +29,7 @@ pub mod request;
 
 pub use client::{
     Client, ClientOptions, Exchange, InstrumentInfo, NoOperator, Operator, Outcome, Response,
-    TwoFace, Warning,
+    TwoFace, Warning, probe,
 };
 pub use consts::{grc, rpc};
 pub use error::{Error, InstrumentError, LinkError, OperatorError};
