@@ -1,0 +1,3 @@
+//! The calibration procedure (bench-layout.md §3): reductions, estimation, requirements.
+
+pub mod reduce;
