@@ -21,3 +21,4 @@ pub mod config;
 pub mod geocom;
 pub mod model_eval;
 pub mod plot;
+pub mod procedure;
