@@ -45,6 +45,8 @@ pub struct AzimuthFit {
     pub params: Vec<f64>,
     /// Standard deviation of each parameter per unit of reading noise.
     pub sigma_unit: Vec<f64>,
+    /// `(AᵀA)⁻¹`: the parameter covariance per unit of reading noise.
+    pub cov_unit: DMatrix<f64>,
     /// Condition number of the design.
     pub cond: f64,
     /// RMS of all residuals.
@@ -161,6 +163,7 @@ pub fn fit_azimuth_tilt(
         extra: params[4..].to_vec(),
         names,
         sigma_unit: sol.sigma_unit,
+        cov_unit: sol.cov_unit,
         cond: sol.cond,
         rms: sol.rms,
         residuals: sol.residuals.chunks(2).map(|r| [r[0], r[1]]).collect(),
