@@ -21,4 +21,5 @@ pub mod config;
 pub mod geocom;
 pub mod model_eval;
 pub mod plot;
+pub mod record;
 pub mod procedure;
