@@ -546,3 +546,60 @@ async fn transaction_ids_wrap_before_they_overflow() {
     drop(c);
     assert_eq!(peer.await.unwrap().len(), 32_769);
 }
+
+#[test]
+fn theodolite_config_reads_from_toml() {
+    let cfg: TheodoliteConfig = toml::from_str(
+        r#"
+        motorized = false
+        crc_supported = false
+        wire_baud = 115200
+        seed = 42
+
+        [identity]
+        name = "TDA5005"
+        serial = 1234
+        device_class = 8
+
+        [errors]
+        collimation = 2.4e-5
+        sigma = 2.4e-6
+
+        [sighting]
+        kind = "autocollimation"
+        mirror = "c1_plus_y"
+
+        [truth]
+        pitch = [1e-5, -2e-5]
+
+        [[faults]]
+        on = "rpc"
+        rpc = 2003
+        n = 2
+        fault = { kind = "late", delay = 7.5 }
+
+        [[faults]]
+        on = "every_rpc"
+        rpc = 9027
+        fault = { kind = "return_code", code = 8704 }
+        "#,
+    )
+    .unwrap();
+    assert!(!cfg.motorized && !cfg.crc_supported);
+    assert_eq!(cfg.wire_baud, Some(115_200));
+    assert_eq!(cfg.identity.name, "TDA5005");
+    assert_eq!(cfg.identity.geocom, [1, 50, 0]);
+    assert_eq!(cfg.errors.collimation, 2.4e-5);
+    assert_eq!(cfg.truth.pitch, [1e-5, -2e-5]);
+    assert_eq!(
+        cfg.faults[0],
+        ScheduledFault::on_rpc(
+            2003,
+            2,
+            Fault::Late {
+                delay: Duration::from_millis(7500)
+            }
+        )
+    );
+    assert_eq!(cfg.faults[1].trigger, Trigger::EveryRpc { rpc: 9027 });
+}
