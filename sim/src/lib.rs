@@ -13,7 +13,9 @@
 #![warn(missing_docs)]
 
 pub mod bench;
+pub mod canopen;
 pub mod geocom;
 pub mod model;
 pub mod pty;
+pub mod slcan;
 pub mod theodolite;
