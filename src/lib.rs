@@ -16,6 +16,7 @@ pub mod budget;
 pub mod calibration;
 pub mod can;
 pub mod canopen;
+pub mod gimbal;
 pub mod cli;
 pub mod config;
 pub mod geocom;
