@@ -111,7 +111,11 @@ pub async fn probe_node(master: &Master, node: NodeId, heartbeat_wait: Duration)
             Err(e) => fail(&mut r, e),
         }
     }
-    let _ = tokio::time::timeout(heartbeat_wait, health.wait_for(|h| h.nmt.is_some())).await;
+    let _ = tokio::time::timeout(
+        heartbeat_wait,
+        health.wait_for(|h| h.nmt.is_some_and(|s| s != NmtState::BootUp)),
+    )
+    .await;
     r.nmt_state = health.borrow().nmt;
     r
 }

@@ -584,13 +584,23 @@ impl Axis {
     }
 
     /// Fault reset: a controlword with bit 7 cleared, then the rising edge (transition 15).
+    /// The fault reaction (braking) is waited out first: the drive ignores the controlword
+    /// until it is in Fault.
     pub async fn fault_reset(&mut self) -> Result<(), AxisError> {
+        let reacting = |s: &Sample| State::decode(s.statusword) == Some(State::FaultReactionActive);
+        self.wait_sample(
+            Duration::ZERO,
+            "end of the fault reaction",
+            |s| !reacting(s),
+            self.move_timeout(0.0),
+        )
+        .await?;
         self.write_cw(cw::DISABLE_VOLTAGE).await?;
         let t = self.write_cw(cw::FAULT_RESET).await?;
         self.wait_sample(
             t,
             "fault reset",
-            |s| !matches!(State::decode(s.statusword), Some(State::Fault)),
+            |s| !matches!(State::decode(s.statusword), Some(State::Fault)) && !reacting(s),
             self.transition_timeout(),
         )
         .await?;
