@@ -145,7 +145,7 @@ impl Adapter {
     pub fn on_bus_frame(&self, f: &CanFrame, elapsed: Duration) -> Option<String> {
         let ts = self
             .timestamps
-            .then(|| (elapsed.as_millis() % 60_000) as u16);
+            .then_some((elapsed.as_millis() % 60_000) as u16);
         self.open.then(|| format_frame(f, ts))
     }
 

@@ -232,9 +232,11 @@ impl Target<'_> {
                 let n = index - 0x1800;
                 let old = self.od.get(index, 1);
                 let new_valid = value & (1 << 31) == 0;
-                if self.pdo_valid(n) && new_valid && (old & 0x7FF) != (value & 0x7FF) {
-                    Err(Abort::InvalidValue)
-                } else if value & (1 << 29) != 0 || (new_valid && value & 0x7FF == 0) {
+                // A valid PDO's COB-ID cannot change; extended ids and id 0 are not allowed.
+                let changes_valid_id =
+                    self.pdo_valid(n) && new_valid && (old & 0x7FF) != (value & 0x7FF);
+                let bad_id = value & (1 << 29) != 0 || (new_valid && value & 0x7FF == 0);
+                if changes_valid_id || bad_id {
                     Err(Abort::InvalidValue)
                 } else {
                     Ok(())
