@@ -22,5 +22,6 @@ pub mod config;
 pub mod geocom;
 pub mod model_eval;
 pub mod plot;
+pub mod simbench;
 pub mod record;
 pub mod procedure;

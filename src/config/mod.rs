@@ -51,6 +51,9 @@ pub struct BenchConfig {
     /// The limits of every requirement.
     #[serde(default)]
     pub limits: Limits,
+    /// Known constants of the bench fixtures (from certificates and earlier calibrations).
+    #[serde(default)]
+    pub fixtures: Fixtures,
     /// The simulated bench (required for `backend = "sim"`).
     #[serde(default)]
     pub sim: Option<SimConfig>,
@@ -302,6 +305,8 @@ pub struct Limits {
     pub predicted_heading_as: f64,
     /// Predicted level error transferred to the star sensor after compensation (V4, 3 sigma).
     pub predicted_level_as: f64,
+    /// Repeatability of the offsets ΔH, ρx, ρy between steps 4–5 and their repeat (V2).
+    pub calib_repeat_as: f64,
 }
 
 impl Default for Limits {
@@ -317,6 +322,32 @@ impl Default for Limits {
             return_to_zero_as: 3.0,
             predicted_heading_as: 5.0,
             predicted_level_as: 5.0,
+            calib_repeat_as: 3.0,
+        }
+    }
+}
+
+/// Known constants of the bench fixtures, arcsec (bench-layout.md §1.2, §3 step 7).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Fixtures {
+    /// Squareness σ_xy of the star cube C1, from its certificate.
+    pub c1_squareness_as: f64,
+    /// Tilt μ_M of mirror M relative to the star frame (mean of ≥ 16 liquid-horizon ties).
+    pub mirror_m_as: [f64; 2],
+    /// Distance from S1 to the fore-aft target F, m.
+    pub target_f_distance_m: f64,
+    /// Centring offset of S1 from the fore-aft line, to starboard, mm.
+    pub s1_centring_mm: f64,
+}
+
+impl Default for Fixtures {
+    fn default() -> Self {
+        Fixtures {
+            c1_squareness_as: 0.0,
+            mirror_m_as: [0.0, 0.0],
+            target_f_distance_m: 10.0,
+            s1_centring_mm: 0.0,
         }
     }
 }
@@ -367,10 +398,6 @@ pub struct SimTruth {
     pub eps_theta_as: [f64; 2],
     /// Gimbal-base offsets ρ_x, ρ_y [arcsec] and ΔH_z [deg].
     pub calib: [f64; 3],
-    /// Squareness σ_xy of cube C1 (known from its certificate).
-    pub c1_squareness_as: f64,
-    /// Fixture constant μ_M of mirror M (known).
-    pub mirror_m_as: [f64; 2],
 }
 
 impl Default for SimTruth {
@@ -381,8 +408,6 @@ impl Default for SimTruth {
             eps_gamma_as: [-3.0, 5.0],
             eps_theta_as: [2.5, 7.0],
             calib: [35.0, -20.0, 0.6],
-            c1_squareness_as: 2.0,
-            mirror_m_as: [10.0, -5.0],
         }
     }
 }
@@ -715,6 +740,7 @@ impl BenchConfig {
             ("return_to_zero_as", l.return_to_zero_as),
             ("predicted_heading_as", l.predicted_heading_as),
             ("predicted_level_as", l.predicted_level_as),
+            ("calib_repeat_as", l.calib_repeat_as),
         ] {
             if !(v > 0.0) || !v.is_finite() {
                 return err(

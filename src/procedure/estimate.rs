@@ -33,6 +33,31 @@ pub struct CircleFit {
     pub rejected: Vec<Rejected>,
     /// Residuals per position (arcsec), NaN for rejected positions.
     pub residuals_as: Vec<[f64; 2]>,
+    /// All parameters `c, r, d` (arcsec), for predictions.
+    #[serde(skip)]
+    params: Vec<f64>,
+    /// Their covariance per unit noise.
+    #[serde(skip)]
+    cov_unit: nalgebra::DMatrix<f64>,
+}
+
+impl CircleFit {
+    /// The predicted reading (arcsec) at shaft angle `a` (radians) and station index `t`, with the
+    /// standard deviation of a new reading's residual against it,
+    /// `s · sqrt(1 + xᵀ (AᵀA)⁻¹ x)` per component.
+    pub fn predict(&self, a: f64, t: f64) -> ([f64; 2], [f64; 2]) {
+        let (s, c) = a.sin_cos();
+        let rows = [[1.0, 0.0, c, -s, t, 0.0], [0.0, 1.0, s, c, 0.0, t]];
+        let mut value = [0.0; 2];
+        let mut sigma = [0.0; 2];
+        for (k, row) in rows.iter().enumerate() {
+            let x = nalgebra::DVector::from_row_slice(row);
+            value[k] = row.iter().zip(&self.params).map(|(a, b)| a * b).sum();
+            let q = (x.transpose() * &self.cov_unit * &x)[(0, 0)];
+            sigma[k] = self.sigma_reading_as * (1.0 + q).sqrt();
+        }
+        (value, sigma)
+    }
 }
 
 /// A rejected reading.
@@ -126,6 +151,8 @@ pub fn circle_fit(
         n_used: kept.len(),
         rejected,
         residuals_as,
+        params: fit.params.clone(),
+        cov_unit: fit.cov_unit.clone(),
     })
 }
 
@@ -238,5 +265,9 @@ mod tests {
             .collect();
         let fit = circle_fit(&angles, &u, 5.0).unwrap();
         assert!(fit.rejected.is_empty());
+        let (v, s) = fit.predict(0.3, 10.0);
+        let want = r2(0.3, [1.0, 0.0]);
+        assert!((v[0] - want[0]).abs() < 1e-6 && (v[1] - want[1]).abs() < 1e-6);
+        assert!(s[0] >= fit.sigma_reading_as);
     }
 }

@@ -1,4 +1,10 @@
 //! The calibration procedure (bench-layout.md §3): reductions, estimation, requirements.
 
+pub mod acquire;
+pub mod bench;
 pub mod estimate;
+pub mod evaluate;
+pub mod measure;
 pub mod reduce;
+pub mod report;
+pub mod requirements;

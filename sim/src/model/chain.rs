@@ -287,7 +287,7 @@ impl Chain {
     }
 
     /// The nav-frame transfer errors only: the hot path of sweeps and Monte Carlo draws.
-    #[inline]
+    // Not `#[inline]`: compiled once here, optimised, rather than in every caller's profile.
     pub fn nav_errors(&self, pose: &Pose) -> NavErrors {
         self.nav_errors_with_nominal(pose, &self.p_nominal(pose))
     }

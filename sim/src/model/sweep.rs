@@ -100,7 +100,6 @@ pub struct SweepMax {
 }
 
 /// Evaluate the nav-frame errors along a list of poses and keep the worst heading and level.
-#[inline]
 pub fn sweep_max(chain: &Chain, poses: &[Pose]) -> SweepMax {
     poses.iter().fold(SweepMax::default(), |m, pose| {
         let e: NavErrors = chain.nav_errors(pose);

@@ -1,0 +1,7 @@
+//! The simulated bench for `backend = "sim"`: its world (truth, instruments, the simulated
+//! operator), the direct simulation, and the hardware-in-the-loop simulation over real
+//! protocols.
+
+pub mod direct;
+pub mod hil;
+pub mod world;

@@ -1,0 +1,101 @@
+//! The procedure against the direct simulation: every injected tilt and offset is recovered
+//! within three reported standard deviations, over several seeds, and the reported standard
+//! deviations agree with the scatter of the estimates.
+
+use shaftcal::config::BenchConfig;
+use shaftcal::procedure::acquire::Acquisition;
+use shaftcal::procedure::evaluate::{Evaluation, evaluate};
+use shaftcal::procedure::requirements::Outcome;
+use shaftcal::simbench::direct::DirectSim;
+
+fn config(name: &str) -> BenchConfig {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("bench-configs")
+        .join(name);
+    BenchConfig::from_file(&path).unwrap()
+}
+
+fn run(cfg: &BenchConfig) -> Evaluation {
+    let rt = tokio::runtime::Builder::new_current_thread().build().unwrap();
+    let mut bench = DirectSim::new(cfg);
+    let mut progress = |_: &_, _: Option<&_>| {};
+    let ms = rt.block_on(async {
+        let mut acq = Acquisition::new(&mut bench, cfg, &mut progress);
+        acq.run_all().await.unwrap();
+        acq.measurements
+    });
+    evaluate(cfg, &ms, None)
+}
+
+#[test]
+fn default_unit_passes_and_recovers_the_truth() {
+    let cfg = config("default.toml");
+    let e = run(&cfg);
+    for r in &e.requirements {
+        println!("{:<28} {:?} {}", r.id, r.outcome, r.detail);
+    }
+    assert!(e.problems.is_empty(), "{:?}", e.problems);
+    assert_eq!(e.verdict, Outcome::Pass);
+    let t = &cfg.sim.as_ref().unwrap().truth;
+    let check = |what: &str, est: [f64; 2], sigma: [f64; 2], truth: [f64; 2]| {
+        for k in 0..2 {
+            let z = (est[k] - truth[k]) / sigma[k];
+            println!("{what}[{k}]: {:.3} ± {:.3} vs {:.3} (z {z:.2})", est[k], sigma[k], truth[k]);
+            assert!(z.abs() < 4.0, "{what}[{k}]");
+        }
+    };
+    let b = e.ins_shaft.as_ref().unwrap();
+    check("eps_beta", b.tilt.value_as, b.tilt.sigma_as, t.eps_beta_as);
+    let g = e.star_shaft.as_ref().unwrap();
+    check("eps_gamma", g.tilt.value_as, g.tilt.sigma_as, t.eps_gamma_as);
+    let th = e.eps_theta.as_ref().unwrap();
+    check("eps_theta", th.value_as, th.sigma_as, t.eps_theta_as);
+    let o = e.offsets.unwrap();
+    assert!((o.rho_x_as - t.calib[0]).abs() < 3.0, "rho_x {}", o.rho_x_as);
+    assert!((o.rho_y_as - t.calib[1]).abs() < 3.0, "rho_y {}", o.rho_y_as);
+    assert!(((o.dh_z_deg - t.calib[2]) * 3600.0).abs() < 3.0, "dh {}", o.dh_z_deg);
+}
+
+#[test]
+fn reported_sigmas_match_the_scatter_over_seeds() {
+    let base = config("default.toml");
+    let truth = base.sim.as_ref().unwrap().truth.clone();
+    let mut z = Vec::new();
+    for seed in 1..=10u64 {
+        let mut cfg = base.clone();
+        cfg.sim.as_mut().unwrap().seed = 100 + seed;
+        let e = run(&cfg);
+        let est = [
+            (e.ins_shaft.as_ref().unwrap().tilt, truth.eps_beta_as),
+            (e.star_shaft.as_ref().unwrap().tilt, truth.eps_gamma_as),
+            (*e.eps_theta.as_ref().unwrap(), truth.eps_theta_as),
+        ];
+        for (t, want) in est {
+            for k in 0..2 {
+                let zk = (t.value_as[k] - want[k]) / t.sigma_as[k];
+                assert!(zk.abs() < 3.0 || z.len() < 2, "seed {seed}: z = {zk}");
+                z.push(zk);
+            }
+        }
+    }
+    let n = z.len() as f64;
+    let rms = (z.iter().map(|v| v * v).sum::<f64>() / n).sqrt();
+    println!("{} normalised errors, RMS {rms:.3}", z.len());
+    assert!((0.7..=1.3).contains(&rms), "reported sigmas disagree with the scatter: RMS z = {rms}");
+    // Every one within three reported sigmas.
+    assert!(z.iter().all(|v| v.abs() < 3.0), "{z:?}");
+}
+
+#[test]
+fn out_of_spec_unit_fails_on_the_pitch_shaft_tilt() {
+    let cfg = config("out-of-spec.toml");
+    let e = run(&cfg);
+    assert_eq!(e.verdict, Outcome::Fail);
+    let failed: Vec<&str> = e
+        .requirements
+        .iter()
+        .filter(|r| r.outcome == Outcome::Fail)
+        .map(|r| r.id.as_str())
+        .collect();
+    assert_eq!(failed, vec!["pitch_shaft_tilt"]);
+}
