@@ -79,3 +79,26 @@ async fn probe_over_slcan_on_a_pty() {
     }
     handle.task.abort();
 }
+
+/// An adapter that never acknowledges anything (like python-can on the other end): the host
+/// must not depend on acks. Over an in-process byte stream, on virtual time.
+#[tokio::test(start_paused = true)]
+async fn silent_adapter_over_a_duplex_stream() {
+    use shaftcal_sim::slcan::{AdapterOptions, serve};
+    let shafts = ShaftState::default();
+    let (host, device) = tokio::io::duplex(4096);
+    let (link, _control, _drives) =
+        shaftcal_sim::canopen::spawn_drives(BusConfig::bench(1.0), shafts.clone());
+    let opts = AdapterOptions {
+        acks: false,
+        open_at_start: false,
+    };
+    tokio::spawn(serve(device, link, opts));
+    let bus = SlcanBus::open(host, Bitrate::M1).await.unwrap();
+    let (master, _tasks) = Master::start(bus, MasterConfig::default());
+    let mut g = Gimbal::connect(&master, gimbal_config()).await.unwrap();
+    let r = g.move_axis(AxisId::StarPitch, -45.0).await.unwrap();
+    assert_eq!(r.actual_counts, r.target_counts);
+    let t = deg(shafts.snapshot().get(ShaftId::StarPitch));
+    assert!((t + 45.0).abs() <= COUNT_DEG, "truth {t}");
+}
