@@ -38,6 +38,12 @@ pub struct OffsetsOut {
     pub rho_x_as: f64,
     /// ρy, arcsec.
     pub rho_y_as: f64,
+    /// 1-sigma of ΔH_z, arcsec.
+    pub dh_sigma_as: f64,
+    /// 1-sigma of ρx, arcsec.
+    pub rho_x_sigma_as: f64,
+    /// 1-sigma of ρy, arcsec.
+    pub rho_y_sigma_as: f64,
 }
 
 /// A sweep's fit and the estimate it gives.
@@ -119,12 +125,36 @@ fn offsets_from(ms: &[Measurement], step_dh: Step, step_lev: Step, sigma_xy: f64
     Some((o, dh1))
 }
 
-fn out(o: Offsets, dh1: f64) -> OffsetsOut {
+/// The scatter of single sets about their sighting's mean, pooled over the sightings of a step
+/// that took two or more sets (re-levelled between sets, so the standing-axis tilt is in it):
+/// `(σ of one set's Hz̄, σ of one set's Z̄)`, radians.
+fn pooled_set_sigma(ms: &[Measurement], steps: &[Step]) -> Option<(f64, f64)> {
+    let (mut shz, mut sz, mut dof) = (0.0, 0.0, 0usize);
+    for m in ms.iter().filter(|m| steps.contains(&m.step) && m.pairs.len() > 1) {
+        let mean = m.reduced();
+        for p in &m.pairs {
+            let r = p.reduce();
+            shz += wrap_pi(r.hz - mean.hz).powi(2);
+            sz += (r.zenith - mean.zenith).powi(2);
+        }
+        dof += m.pairs.len() - 1;
+    }
+    (dof > 0).then(|| ((shz / dof as f64).sqrt(), (sz / dof as f64).sqrt()))
+}
+
+fn out(o: Offsets, dh1: f64, sets_sigma: Option<(f64, f64)>, sets: u32) -> OffsetsOut {
+    // ΔH_(1) combines four Hz̄ means, ρx and ρy two elevations each with unit gain (step 5's
+    // first-order forms); each mean is over `sets` sets.
+    let (s_hz, s_z) = sets_sigma.unwrap_or((0.0, 0.0));
+    let n = f64::from(sets.max(1)).sqrt();
     OffsetsOut {
         dh1_as: rad_to_as(dh1),
         dh_z_deg: o.dh_z.to_degrees(),
         rho_x_as: rad_to_as(o.rho_x),
         rho_y_as: rad_to_as(o.rho_y),
+        dh_sigma_as: rad_to_as(2.0 * s_hz / n),
+        rho_x_sigma_as: rad_to_as(2f64.sqrt() * s_z / n),
+        rho_y_sigma_as: rad_to_as(2f64.sqrt() * s_z / n),
     }
 }
 
@@ -221,8 +251,9 @@ pub fn evaluate(cfg: &BenchConfig, ms: &[Measurement], stopped: Option<Outcome>)
     // Steps 4–5 and V2.
     let off = offsets_from(ms, Step::DeltaH, Step::LevelOffsets, as_to_rad(sigma_xy));
     let off_rep = offsets_from(ms, Step::Repeat, Step::Repeat, as_to_rad(sigma_xy));
-    let offsets = off.map(|(o, d)| out(o, d));
-    let offsets_repeat = off_rep.map(|(o, d)| out(o, d));
+    let sets_sigma = pooled_set_sigma(ms, &[Step::DeltaH, Step::LevelOffsets, Step::Repeat]);
+    let offsets = off.map(|(o, d)| out(o, d, sets_sigma, cfg.plan.sets));
+    let offsets_repeat = off_rep.map(|(o, d)| out(o, d, sets_sigma, cfg.plan.sets));
     let dh_z = off.map_or(0.0, |(o, _)| o.dh_z);
     // C2 and C1 axis elevations ℓ (for the liquid-horizon ties).
     let elev = |role| {
@@ -365,7 +396,11 @@ fn predict(
             (r.dh_z_deg - off.dh_z_deg) * 3600.0,
         ]
     });
-    let calib_sigma = drift.map(|d| (d.abs() / 2f64.sqrt()).max(0.3));
+    let own = [off.rho_x_sigma_as, off.rho_y_sigma_as, off.dh_sigma_as];
+    let mut calib_sigma = [0.0; 3];
+    for k in 0..3 {
+        calib_sigma[k] = own[k].max(drift[k].abs() / 2f64.sqrt());
+    }
     let sigma = SigmaArcsec {
         eps_beta_as: beta.tilt.sigma_as,
         eps_gamma_as: gamma.tilt.sigma_as,
