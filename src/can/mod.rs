@@ -5,10 +5,12 @@
 //!   adapters on a serial port, a pseudo-terminal, a TCP stream). It never waits for
 //!   acknowledgements, because peers such as python-can never send them (canopen.md §5.3).
 //! * [`socketcan`]: Linux SocketCAN through the `socketcan` 4.0 crate (tokio).
+//! * [`sim`]: the simulated drives of `shaftcal-sim` on any of these transports.
 //!
 //! The CANopen layer ([`crate::canopen`]) only sees [`Frame`], [`CanTx`] and [`CanRx`].
 
 pub mod mem;
+pub mod sim;
 pub mod slcan;
 pub mod socketcan;
 

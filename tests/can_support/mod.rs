@@ -4,63 +4,13 @@
 #![allow(dead_code)]
 
 use shaftcal::can::mem::MemBus;
-use shaftcal::can::{CanBus, CanId, CanRx, CanTx, Frame};
 use shaftcal::gimbal::{AxisConfig, GimbalConfig};
 use shaftcal_sim::bench::ShaftState;
-use shaftcal_sim::canopen::{BusConfig, CanFrame, DriveControl, spawn_drives};
+use shaftcal_sim::canopen::{BusConfig, DriveControl};
 
-fn to_sim(f: &Frame) -> CanFrame {
-    let mut data = [0u8; 8];
-    data[..f.data().len()].copy_from_slice(f.data());
-    CanFrame {
-        id: f.id().raw(),
-        extended: f.id().is_extended(),
-        rtr: f.is_remote(),
-        len: f.dlc(),
-        data,
-    }
-}
-
-fn from_sim(f: &CanFrame) -> Option<Frame> {
-    let id = if f.extended {
-        CanId::extended(f.id)?
-    } else {
-        CanId::standard(u16::try_from(f.id).ok()?)?
-    };
-    if f.rtr {
-        Frame::remote(id, f.len)
-    } else {
-        Frame::new(id, f.data())
-    }
-}
-
-/// Attach the simulated drives of `config` to `bus` (a bridge task converts frame types).
+/// Attach the simulated drives of `config` to `bus`.
 pub fn attach_drives(bus: &MemBus, config: BusConfig, shafts: ShaftState) -> DriveControl {
-    let (mut link, control, _task) = spawn_drives(config, shafts);
-    let (mut tx, mut rx) = bus.port().split();
-    tokio::spawn(async move {
-        loop {
-            tokio::select! {
-                f = rx.recv() => match f {
-                    Ok(f) => {
-                        if link.to_drives.send(to_sim(&f)).await.is_err() {
-                            return;
-                        }
-                    }
-                    Err(e) if e.is_fatal() => return,
-                    Err(e) => panic!("in-memory bus: {e}"),
-                },
-                f = link.from_drives.recv() => match f {
-                    Some(f) => {
-                        let f = from_sim(&f).expect("drives send valid frames");
-                        tx.send(f).await.expect("in-memory send");
-                    }
-                    None => return,
-                },
-            }
-        }
-    });
-    control
+    shaftcal::can::sim::serve(bus.port(), config, shafts).0
 }
 
 /// Fast profiles so sweeps take little (virtual or real) time.
