@@ -66,7 +66,7 @@ use metadata::{Configuration, MetadataRecord, RunResult, to_map};
 use writer::{Cmd, DurableFile, WriterThread};
 
 pub use tools::{
-    AttachmentInfo, ChannelInfo, Diagnostic, Info, MetadataInfo, RecordedMessage, RecoverReport,
+    AttachmentInfo, ChannelInfo, Diagnostic, Info, Kind, MetadataInfo, RecordedMessage, RecoverReport,
     Report, Severity, doctor, info, read_messages, read_typed, recover,
 };
 

@@ -869,19 +869,21 @@ impl fmt::Display for RecoverReport {
             self.channels
         )?;
         if self.is_lossless() {
-            writeln!(f, "nothing lost")
+            if self.input_finished {
+                writeln!(f, "nothing lost")
+            } else {
+                writeln!(
+                    f,
+                    "nothing lost of what reached the disk (the recording was unfinished: anything logged after its last flush never got there)"
+                )
+            }
         } else {
-            writeln!(
-                f,
-                "lost: {} bytes, {}{} messages",
-                self.bytes_lost,
-                if self.lost_count_unknown {
-                    "at least "
-                } else {
-                    ""
-                },
-                self.messages_lost_known
-            )
+            let messages = match (self.messages_lost_known, self.lost_count_unknown) {
+                (n, false) => format!("{n} messages"),
+                (0, true) => "an unknown number of messages".into(),
+                (n, true) => format!("at least {n} messages"),
+            };
+            writeln!(f, "lost: {} bytes, {messages}", self.bytes_lost)
         }
     }
 }
