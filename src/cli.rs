@@ -20,6 +20,101 @@ pub enum Command {
     /// The error model: batch evaluation and the transfer-error budget.
     #[command(subcommand)]
     Model(ModelCommand),
+    /// Run the whole calibration on a bench (real or simulated) and report PASS/FAIL.
+    /// Exit status: 0 PASS, 1 FAIL, 2 ERROR, 3 ABORTED.
+    Run {
+        /// The bench configuration (bench-configs/*.toml).
+        config: PathBuf,
+        /// Output folder for the run folder (overrides `output_dir`).
+        #[arg(long, short)]
+        out: Option<PathBuf>,
+        /// Operator name (overrides the configuration's).
+        #[arg(long)]
+        operator: Option<String>,
+        /// No progress bars (for logs and CI).
+        #[arg(long, short)]
+        quiet: bool,
+    },
+    /// The simulated bench.
+    #[command(subcommand)]
+    Sim(SimCommand),
+    /// Connect to every theodolite and drive of a configuration and print what each is.
+    Probe {
+        /// The bench configuration.
+        config: PathBuf,
+    },
+    /// Re-run the estimation and the limit checks from a run's log alone and regenerate its report.
+    Analyze {
+        /// The run's MCAP log.
+        run: PathBuf,
+        /// Output folder for the regenerated report (default: beside the log, in `analysis/`).
+        #[arg(long, short)]
+        out: Option<PathBuf>,
+    },
+    /// MCAP log tools.
+    #[command(subcommand)]
+    Mcap(McapCommand),
+    /// An ad-hoc recorded sweep of one axis with a theodolite reading at each position.
+    Sweep(SweepArgs),
+}
+
+/// `shaftcal sim ...`
+#[derive(Debug, Subcommand)]
+pub enum SimCommand {
+    /// Start the simulated bench of a configuration, print one JSON line naming each device's
+    /// path, and serve until standard input closes or the process is signalled.
+    Serve {
+        /// The bench configuration (its `[sim]` table).
+        config: PathBuf,
+    },
+}
+
+/// `shaftcal mcap ...`
+#[derive(Debug, Subcommand)]
+pub enum McapCommand {
+    /// Channels, message counts, time span and metadata.
+    Info {
+        /// The file.
+        file: PathBuf,
+    },
+    /// Check the structure and every CRC.
+    Doctor {
+        /// The file.
+        file: PathBuf,
+    },
+    /// Write a valid file with every complete message of a truncated or damaged one.
+    Recover {
+        /// The damaged file.
+        file: PathBuf,
+        /// Where to write the recovered file (default: FILE with `.recovered.mcap`).
+        #[arg(long, short)]
+        out: Option<PathBuf>,
+    },
+}
+
+/// Flags of `shaftcal sweep`.
+#[derive(Debug, Args)]
+pub struct SweepArgs {
+    /// The bench configuration.
+    pub config: PathBuf,
+    /// The axis: ins_azimuth, star_azimuth or star_pitch.
+    #[arg(long)]
+    pub axis: String,
+    /// First position, degrees.
+    #[arg(long, allow_hyphen_values = true)]
+    pub from: f64,
+    /// Last position, degrees.
+    #[arg(long, allow_hyphen_values = true)]
+    pub to: f64,
+    /// Step, degrees.
+    #[arg(long)]
+    pub step: f64,
+    /// Station whose theodolite reads at each position (e.g. S6).
+    #[arg(long, default_value = "S5")]
+    pub station: String,
+    /// Output folder.
+    #[arg(long, short)]
+    pub out: Option<PathBuf>,
 }
 
 /// `shaftcal model ...`

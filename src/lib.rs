@@ -23,5 +23,7 @@ pub mod geocom;
 pub mod model_eval;
 pub mod plot;
 pub mod simbench;
+pub mod tools;
 pub mod record;
+pub mod run;
 pub mod procedure;

@@ -7,7 +7,8 @@ use anyhow::Context as _;
 use clap::Parser as _;
 
 use shaftcal::budget::{self, BudgetConfig};
-use shaftcal::cli::{BudgetArgs, Cli, Command, ModelCommand};
+use shaftcal::cli::{BudgetArgs, Cli, Command, McapCommand, ModelCommand, SimCommand};
+use shaftcal::procedure::requirements::Outcome;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -24,7 +25,113 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Model(ModelCommand::Eval { file }) => model_eval(file),
         Command::Model(ModelCommand::Budget(args)) => model_budget(args),
+        Command::Run {
+            config,
+            out,
+            operator,
+            quiet,
+        } => runtime()?.block_on(calibration_run(config, out, operator, quiet)),
+        Command::Sim(SimCommand::Serve { config }) => runtime()?.block_on(sim_serve(config)),
+        Command::Probe { config } => runtime()?.block_on(shaftcal::tools::probe(&config)),
+        Command::Analyze { run, out } => shaftcal::tools::analyze(&run, out.as_deref()),
+        Command::Mcap(McapCommand::Info { file }) => {
+            let info = shaftcal::record::info(&file)?;
+            print!("{info}");
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Mcap(McapCommand::Doctor { file }) => {
+            let report = shaftcal::record::doctor(&file)?;
+            print!("{report}");
+            Ok(if report.is_healthy() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            })
+        }
+        Command::Mcap(McapCommand::Recover { file, out }) => {
+            let out = out.unwrap_or_else(|| file.with_extension("recovered.mcap"));
+            let report = shaftcal::record::recover(&file, &out)?;
+            print!("{report}");
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Sweep(args) => runtime()?.block_on(shaftcal::tools::sweep(args)),
     }
+}
+
+fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")
+}
+
+async fn calibration_run(
+    config: std::path::PathBuf,
+    out: Option<std::path::PathBuf>,
+    operator: Option<String>,
+    quiet: bool,
+) -> anyhow::Result<ExitCode> {
+    use std::io::IsTerminal as _;
+    let tty = std::io::stderr().is_terminal();
+    let opts = shaftcal::run::RunOptions {
+        out,
+        operator,
+        progress: !quiet && tty,
+        step_lines: !quiet && !tty,
+    };
+    eprintln!("shaftcal {}: calibration run of {}", env!("CARGO_PKG_VERSION"), config.display());
+    let summary = match shaftcal::run::run(&config, opts).await {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            eprintln!("VERDICT: ERROR (nothing was measured)");
+            return Ok(ExitCode::from(Outcome::Error.exit_code()));
+        }
+    };
+    println!();
+    for r in &summary.evaluation.requirements {
+        println!("  {:<8} {:<34} {}", r.outcome.as_str(), r.id, r.detail);
+    }
+    if let Some(why) = &summary.stop_reason {
+        println!("\n  stopped: {why}");
+    }
+    let wall = summary.wall.as_secs_f64();
+    let motion = summary.motion.as_secs_f64();
+    let measuring = summary.measuring.as_secs_f64();
+    let rest = wall - motion - measuring;
+    println!(
+        "\n  wall time {wall:.1} s: moves (commanded to settled) {motion:.1} s, theodolite measurements {measuring:.1} s, everything else {rest:.1} s ({:.0}%)",
+        100.0 * rest / wall.max(1e-9)
+    );
+    println!("  run folder: {}", summary.dir.display());
+    for f in &summary.files {
+        println!("    {}", f.display());
+    }
+    println!("\nVERDICT: {}", summary.verdict.as_str());
+    Ok(ExitCode::from(summary.verdict.exit_code()))
+}
+
+async fn sim_serve(config: std::path::PathBuf) -> anyhow::Result<ExitCode> {
+    let cfg = shaftcal::config::BenchConfig::from_file(&config)?;
+    let devices = shaftcal::simbench::devices::start(&cfg)
+        .context("cannot start the simulated bench (are pseudo-terminals available?)")?;
+    println!("{}", devices.paths_json());
+    use std::io::Write as _;
+    std::io::stdout().flush()?;
+    // Serve until standard input closes or a signal arrives.
+    let stdin_closed = tokio::task::spawn_blocking(|| {
+        let mut sink = Vec::new();
+        let _ = std::io::stdin().read_to_end(&mut sink);
+    });
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
+    tokio::select! {
+        _ = stdin_closed => {}
+        _ = tokio::signal::ctrl_c() => {}
+        _ = term.recv() => {}
+    }
+    devices.stop();
+    Ok(ExitCode::SUCCESS)
 }
 
 fn model_eval(file: Option<std::path::PathBuf>) -> anyhow::Result<ExitCode> {

@@ -535,12 +535,19 @@ fn requirements(
         },
         "offsets_repeatability", "repeat of dH, rho_x, rho_y: largest change", "9 V2", lim.calib_repeat_as, "arcsec",
     );
+    // V3: every held-out residual within 3 sigma of its prediction, taken family-wise over the
+    // whole set (the largest of N normal values exceeds 3 sigma far more often than one does).
+    let n_held: usize = fits.iter().map(|f| 2 * f.held_out_norm.len()).sum();
+    let held_limit = super::requirements::family_wise_3sigma(n_held);
+    let held_name = format!(
+        "held-out positions against the fitted models: largest normalised residual of {n_held} (family-wise 3 sigma)"
+    );
     add(
-        all_fits.then(|| {
+        (all_fits && n_held > 0).then(|| {
             let worst = fits.iter().flat_map(|f| f.held_out_norm.iter().copied()).fold(0f64, f64::max);
-            Requirement::measured("held_out_residuals", "held-out positions against the fitted models (sigmas)", "9 V3", worst, None, Comparison::AtMost, 3.0, "sigma")
+            Requirement::measured("held_out_residuals", &held_name, "9 V3", worst, None, Comparison::AtMost, (held_limit * 100.0).round() / 100.0, "sigma")
         }),
-        "held_out_residuals", "held-out positions against the fitted models (sigmas)", "9 V3", 3.0, "sigma",
+        "held_out_residuals", &held_name, "9 V3", held_limit, "sigma",
     );
     add(
         prediction.map(|p| Requirement::measured("predicted_heading_to_ins", "predicted heading error CNS -> INS after compensation (p99.73 of the worst over the sweep)", "9 V4", p.compensated.heading_to_ins.p99_73, None, Comparison::AtMost, lim.predicted_heading_as, "arcsec")),

@@ -28,6 +28,8 @@ pub enum Step {
     ReturnToZero,
     /// Step 9 V2: repeat of steps 4–5.
     Repeat,
+    /// An ad-hoc sweep (`shaftcal sweep`), outside the procedure.
+    AdHoc,
 }
 
 impl Step {
@@ -43,6 +45,7 @@ impl Step {
             Step::PitchReversal => "8b pitch shaft, reversal",
             Step::ReturnToZero => "9 V1 return to zero",
             Step::Repeat => "9 V2 repeat of dH and level offsets",
+            Step::AdHoc => "ad-hoc sweep",
         }
     }
 }

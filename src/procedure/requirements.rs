@@ -169,3 +169,50 @@ mod tests {
         assert_eq!(Outcome::Aborted.exit_code(), 3);
     }
 }
+
+/// `erfc(x)` (Numerical Recipes' Chebyshev fit, relative error below 1.2e-7).
+pub fn erfc(x: f64) -> f64 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let r = t * (-z * z - 1.265_512_23
+        + t * (1.000_023_68
+            + t * (0.374_091_96
+                + t * (0.096_784_18
+                    + t * (-0.186_288_06
+                        + t * (0.278_868_07
+                            + t * (-1.135_203_98 + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77)))))))))
+        .exp();
+    if x >= 0.0 { r } else { 2.0 - r }
+}
+
+/// The family-wise "3 sigma" threshold for the largest of `n` normalised Gaussian residuals:
+/// the `z` for which the chance that any of `n` values exceeds it equals that of one value
+/// exceeding 3 sigma (0.27 %). For n = 1 it is 3.
+pub fn family_wise_3sigma(n: usize) -> f64 {
+    let alpha = erfc(3.0 / std::f64::consts::SQRT_2) / n.max(1) as f64;
+    // Two-sided tail P(|z| > t) = erfc(t / √2); bisect for it.
+    let (mut lo, mut hi) = (0.0f64, 10.0f64);
+    for _ in 0..100 {
+        let mid = 0.5 * (lo + hi);
+        if erfc(mid / std::f64::consts::SQRT_2) > alpha {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+#[cfg(test)]
+mod threshold_tests {
+    use super::*;
+
+    #[test]
+    fn family_wise_threshold() {
+        assert!((erfc(0.0) - 1.0).abs() < 1e-7);
+        assert!((erfc(3.0 / std::f64::consts::SQRT_2) - 0.0026998).abs() < 1e-6);
+        assert!((family_wise_3sigma(1) - 3.0).abs() < 1e-6);
+        let t56 = family_wise_3sigma(56);
+        assert!(t56 > 4.0 && t56 < 4.4, "{t56}");
+    }
+}

@@ -70,6 +70,7 @@ pub struct HilBench<T, M> {
     operator: Operator,
     motion: M,
     record: Box<dyn FnMut(BenchRecord) -> Result<(), BenchError> + Send>,
+    measuring: std::time::Duration,
 }
 
 impl<T, M> HilBench<T, M>
@@ -91,7 +92,13 @@ where
             operator,
             motion,
             record,
+            measuring: std::time::Duration::ZERO,
         }
+    }
+
+    /// Wall time spent in two-face measurements (GeoCOM exchanges, face changes).
+    pub fn measuring(&self) -> std::time::Duration {
+        self.measuring
     }
 
     /// The motion side (for teardown).
@@ -179,9 +186,11 @@ where
                     station: station.key(),
                     reason: "not connected".into(),
                 })?;
+            let t0 = std::time::Instant::now();
             let result = client
                 .measure_two_face(InclineMode::Measure, &mut NoOperator)
                 .await;
+            self.measuring += t0.elapsed();
             self.flush_exchanges(&name)?;
             let reading = result.map_err(|e| BenchError::Theodolite {
                 instrument: name.clone(),

@@ -2,6 +2,7 @@
 //! operator), the direct simulation, and the hardware-in-the-loop simulation over real
 //! protocols.
 
+pub mod devices;
 pub mod direct;
 pub mod hil;
 pub mod world;

@@ -1,0 +1,182 @@
+//! The smaller subcommands: `probe` (identify every instrument and drive), `analyze` (re-run the
+//! evaluation from a run's log alone) and `sweep` (an ad-hoc recorded sweep).
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context as _, bail};
+
+use crate::canopen::NodeId;
+use crate::config::{Backend, BenchConfig, CanTransport};
+use crate::geocom::ClientOptions;
+use crate::procedure::evaluate::evaluate;
+use crate::procedure::measure::Measurement;
+use crate::procedure::report::{RunHeader, write_reports};
+use crate::procedure::requirements::Outcome;
+use crate::record::messages::{Estimate, Payload};
+use crate::run::MeasurementRecord;
+
+/// `shaftcal probe CONFIG`: one JSON line per theodolite and per drive; exit 0 when everything
+/// answered, 2 otherwise. With `backend = "sim"` the simulated bench is started in-process and
+/// probed over its pseudo-terminals.
+pub async fn probe(config: &Path) -> anyhow::Result<ExitCode> {
+    let cfg = BenchConfig::from_file(config)?;
+    let devices = match cfg.backend {
+        Backend::Sim => Some(crate::simbench::devices::start(&cfg).context("cannot start the simulated bench")?),
+        Backend::Hardware => None,
+    };
+    let mut all_ok = true;
+    for (name, t) in &cfg.theodolites {
+        let port = match &devices {
+            Some(d) => d.theodolites[name].path.display().to_string(),
+            None => t.port.clone().unwrap_or_default(),
+        };
+        let opts = ClientOptions {
+            crc: t.crc,
+            retries: t.retries,
+            timeout: std::time::Duration::from_millis(t.timeout_ms),
+            ..ClientOptions::default()
+        };
+        match crate::geocom::probe(&port, t.baud, opts).await {
+            Ok(info) => println!("{}", serde_json::json!({"theodolite": name, "port": port, "info": info})),
+            Err(e) => {
+                all_ok = false;
+                println!("{}", serde_json::json!({"theodolite": name, "port": port, "error": e.to_string()}));
+            }
+        }
+    }
+    let nodes: Vec<NodeId> = cfg
+        .axes
+        .iter()
+        .into_iter()
+        .filter_map(|(_, a)| NodeId::new(a.node_id))
+        .collect();
+    let reports = match (cfg.can.transport, &devices) {
+        (CanTransport::Slcan, d) => {
+            let port = d
+                .as_ref()
+                .map(|d| d.can_path.display().to_string())
+                .or_else(|| cfg.can.port.clone())
+                .unwrap_or_default();
+            crate::canopen::probe::probe_slcan(&port, &nodes)
+                .await
+                .map_err(|e| anyhow::anyhow!("CAN adapter on {port}: {e}"))
+        }
+        (CanTransport::Socketcan, _) => {
+            let ifname = cfg.can.interface.clone().unwrap_or_default();
+            crate::canopen::probe::probe_socketcan(&ifname, &nodes)
+                .await
+                .map_err(|e| anyhow::anyhow!("SocketCAN {ifname}: {e}"))
+        }
+    };
+    match reports {
+        Ok(rs) => {
+            for (r, (axis, _)) in rs.iter().zip(cfg.axes.iter()) {
+                if r.device_type.is_none() {
+                    all_ok = false;
+                }
+                println!("{}", serde_json::json!({"axis": axis, "node": r}));
+            }
+        }
+        Err(e) => {
+            all_ok = false;
+            println!("{}", serde_json::json!({"can": e.to_string()}));
+        }
+    }
+    if let Some(d) = devices {
+        d.stop();
+    }
+    Ok(if all_ok { ExitCode::SUCCESS } else { ExitCode::from(2) })
+}
+
+/// `shaftcal analyze RUN.mcap`: read the configuration and every measurement from the log, run
+/// the evaluation again, compare the estimates with the recorded ones and regenerate the report.
+pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
+    let info = crate::record::info(run)?;
+    let content = info
+        .metadata
+        .iter()
+        .find(|m| m.name == "configuration")
+        .and_then(|m| m.values.get("content"))
+        .context("the log has no `configuration` metadata record: it was not written by `shaftcal run`")?;
+    let cfg: BenchConfig = serde_json::from_str(content).context("the recorded configuration cannot be read")?;
+    let ms: Vec<Measurement> = crate::record::read_typed::<MeasurementRecord>(run, MeasurementRecord::TOPIC)?
+        .into_iter()
+        .map(|m| m.payload.0)
+        .collect();
+    if ms.is_empty() {
+        bail!("the log holds no measurements ({}): nothing to analyse", MeasurementRecord::TOPIC);
+    }
+    let result = info.metadata.iter().find(|m| m.name == "result");
+    let stopped = result
+        .and_then(|m| m.values.get("outcome"))
+        .and_then(|o| match o.as_str() {
+            "ERROR" | "Error" => Some(Outcome::Error),
+            "ABORTED" | "Aborted" => Some(Outcome::Aborted),
+            _ => None,
+        })
+        .filter(|_| result.and_then(|m| m.values.get("reason")).is_some());
+    let e = evaluate(&cfg, &ms, stopped);
+
+    // The recorded estimates against the recomputed ones.
+    let recorded: Vec<Estimate> = crate::record::read_typed::<Estimate>(run, Estimate::TOPIC)?
+        .into_iter()
+        .map(|m| m.payload)
+        .collect();
+    let recomputed = [&e.ins_shaft, &e.star_shaft, &e.pitch_shaft, &e.pitch_reversal];
+    let mut identical = recorded.len() == recomputed.iter().filter(|r| r.is_some()).count();
+    for (rec, now) in recorded.iter().zip(recomputed.iter().filter_map(|r| r.as_ref())) {
+        for (k, p) in rec.parameters.iter().enumerate() {
+            if p.value != now.tilt.value_as[k] || p.sigma != now.tilt.sigma_as[k] {
+                identical = false;
+                println!(
+                    "step {} {}: recorded {} ± {}, recomputed {} ± {}",
+                    rec.step, p.name, p.value, p.sigma, now.tilt.value_as[k], now.tilt.sigma_as[k]
+                );
+            }
+        }
+    }
+    let dir: PathBuf = out
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| run.parent().unwrap_or(Path::new(".")).join("analysis"));
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let header = RunHeader {
+        run_id: run
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default(),
+        unit_model: cfg.unit.model.clone(),
+        unit_serial: cfg.unit.serial.clone(),
+        station: cfg.station.name.clone(),
+        operator: cfg.station.operator.clone(),
+        backend: format!("analysis of {}", run.display()),
+        software_version: env!("CARGO_PKG_VERSION").into(),
+        config_sha256: String::new(),
+        config_path: format!("{} (recorded)", run.display()),
+        started_utc: String::new(),
+        finished_utc: String::new(),
+        instruments: serde_json::Value::Null,
+        stop_reason: stopped.map(|o| format!("the recorded run ended {}", o.as_str())),
+    };
+    let files = write_reports(&dir, &header, &e, &ms)?;
+    for r in &e.requirements {
+        println!("  {:<8} {:<34} {}", r.outcome.as_str(), r.id, r.detail);
+    }
+    println!(
+        "\n{} measurements re-analysed; estimates {} the recorded ones.",
+        ms.len(),
+        if identical { "identical to" } else { "DIFFER from" }
+    );
+    for f in files {
+        println!("  {}", f.display());
+    }
+    println!("VERDICT: {}", e.verdict.as_str());
+    Ok(ExitCode::from(if identical { e.verdict.exit_code() } else { 2 }))
+}
+
+/// `shaftcal sweep`: see [`crate::run::ad_hoc_sweep`].
+pub async fn sweep(args: crate::cli::SweepArgs) -> anyhow::Result<ExitCode> {
+    let report = crate::run::ad_hoc_sweep(&args).await?;
+    print!("{report}");
+    Ok(ExitCode::SUCCESS)
+}
