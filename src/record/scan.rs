@@ -10,6 +10,7 @@
 //! every record is `opcode: u8, length: u64 LE, body[length]`.
 
 use mcap::records::{ChunkHeader, Record, op};
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use super::tools::{Diagnostic, Kind, Severity};
 
@@ -44,6 +45,38 @@ pub(crate) struct End {
 }
 
 const MAGIC: &[u8] = mcap::MAGIC;
+
+/// The largest chunk (compressed or not) accepted; writers use 1 MiB by default, ours 256 KiB.
+const CHUNK_LIMIT: usize = 1 << 30;
+
+/// Why untrusted bytes did not parse.
+#[derive(Debug)]
+enum ParseFailure {
+    Mcap(mcap::McapError),
+    /// The mcap crate panicked on them (e.g. a capacity overflow on a damaged length).
+    Panicked,
+}
+
+impl std::fmt::Display for ParseFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Mcap(e) => e.fmt(f),
+            Self::Panicked => f.write_str("damaged beyond parsing"),
+        }
+    }
+}
+
+/// Runs a parse of untrusted bytes, turning a panic inside the mcap crate into an error.
+fn guarded<T>(f: impl FnOnce() -> Result<T, mcap::McapError>) -> Result<T, ParseFailure> {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)) {
+        Ok(result) => result.map_err(ParseFailure::Mcap),
+        Err(_) => Err(ParseFailure::Panicked),
+    }
+}
+
+fn parse(opcode: u8, body: &[u8]) -> Result<Record<'_>, ParseFailure> {
+    guarded(|| mcap::parse_record(opcode, body))
+}
 const RECORD_PREFIX: usize = 1 + 8;
 
 fn diag(kind: Kind, offset: u64, message: String) -> Diagnostic {
@@ -76,13 +109,15 @@ fn opcode_name(opcode: u8) -> String {
     }
 }
 
-fn kind_of(error: &mcap::McapError) -> Kind {
+fn kind_of(error: &ParseFailure) -> Kind {
     use mcap::McapError as E;
     match error {
-        E::BadChunkCrc { .. }
-        | E::BadDataCrc { .. }
-        | E::BadSummaryCrc { .. }
-        | E::BadAttachmentCrc { .. } => Kind::Crc,
+        ParseFailure::Mcap(
+            E::BadChunkCrc { .. }
+            | E::BadDataCrc { .. }
+            | E::BadSummaryCrc { .. }
+            | E::BadAttachmentCrc { .. },
+        ) => Kind::Crc,
         _ => Kind::Structure,
     }
 }
@@ -187,7 +222,7 @@ pub(crate) fn scan(buf: &[u8], visitor: &mut impl Visitor) -> End {
                         "a second DataEnd record".into(),
                     ));
                 }
-                match mcap::parse_record(opcode, body) {
+                match parse(opcode, body) {
                     Ok(Record::DataEnd(d)) => {
                         if d.data_section_crc != 0 && d.data_section_crc != calculated {
                             visitor.problem(diag(
@@ -221,7 +256,7 @@ pub(crate) fn scan(buf: &[u8], visitor: &mut impl Visitor) -> End {
                         stopped_at: Some(pos as u64),
                     };
                 };
-                match mcap::parse_record(opcode, body) {
+                match parse(opcode, body) {
                     Ok(Record::Footer(footer)) => {
                         // The summary CRC covers the summary section and the footer up to, not
                         // including, its own CRC field (opcode, length and two u64 offsets).
@@ -295,9 +330,9 @@ pub(crate) fn scan(buf: &[u8], visitor: &mut impl Visitor) -> End {
                         "a Chunk in the summary section".into(),
                     ));
                 }
-                scan_chunk(pos as u64, (end - pos) as u64, body, visitor);
+                scan_chunk(pos as u64, &buf[pos..end], visitor);
             }
-            _ => match mcap::parse_record(opcode, body) {
+            _ => match parse(opcode, body) {
                 Ok(record) => visitor.record(loc, record),
                 Err(e) => visitor.problem(diag(
                     kind_of(&e),
@@ -318,27 +353,44 @@ pub(crate) fn scan(buf: &[u8], visitor: &mut impl Visitor) -> End {
 }
 
 /// Decodes a chunk completely and checks its CRC before handing out any of its records.
-fn scan_chunk(offset: u64, length: u64, body: &[u8], visitor: &mut impl Visitor) {
-    let header = match mcap::parse_record(op::CHUNK, body) {
-        Ok(Record::Chunk { header, data }) => (header, data),
-        Ok(_) | Err(_) => {
-            visitor.problem(diag(
-                Kind::Structure,
-                offset,
-                format!("the chunk at byte {offset} has a damaged header"),
-            ));
-            visitor.chunk(offset, length, None, false);
-            return;
-        }
+/// Decodes a chunk completely and checks its CRC before handing out any of its records.
+///
+/// The chunk record (`record`, opcode and length included) goes through the crate's sans-io
+/// reader on its own, with the CRC checked on the whole decompressed content before any record
+/// is parsed, and with a length limit: a damaged chunk must not make the parser allocate
+/// whatever size a flipped byte declares.
+fn scan_chunk(offset: u64, record: &[u8], visitor: &mut impl Visitor) {
+    let length = record.len() as u64;
+    let header = match parse(op::CHUNK, &record[RECORD_PREFIX..]) {
+        Ok(Record::Chunk { header, .. }) => Some(header),
+        Ok(_) | Err(_) => None,
     };
-    let (header, data) = header;
-    let records: Result<Vec<Record<'static>>, mcap::McapError> =
-        match mcap::read::ChunkReader::new(header.clone(), &data) {
-            Ok(reader) => reader.map(|r| r.map(Record::into_owned)).collect(),
-            Err(e) => Err(e),
-        };
-    match records {
-        Ok(records) => {
+    let records = guarded(|| {
+        let options = LinearReaderOptions::default()
+            .with_skip_start_magic(true)
+            .with_skip_end_magic(true)
+            .with_prevalidate_chunk_crcs(true)
+            .with_record_length_limit(CHUNK_LIMIT);
+        let mut reader = LinearReader::new_with_options(options);
+        let mut rest = record;
+        let mut records = Vec::new();
+        while let Some(event) = reader.next_event() {
+            match event? {
+                LinearReadEvent::ReadRequest(n) => {
+                    let n = n.min(rest.len());
+                    reader.insert(n).copy_from_slice(&rest[..n]);
+                    reader.notify_read(n);
+                    rest = &rest[n..];
+                }
+                LinearReadEvent::Record { opcode, data } => {
+                    records.push(mcap::parse_record(opcode, data)?.into_owned());
+                }
+            }
+        }
+        Ok(records)
+    });
+    match (records, header) {
+        (Ok(records), Some(header)) => {
             let loc = Loc {
                 offset,
                 in_chunk: true,
@@ -349,13 +401,21 @@ fn scan_chunk(offset: u64, length: u64, body: &[u8], visitor: &mut impl Visitor)
             }
             visitor.chunk(offset, length, Some(&header), true);
         }
-        Err(e) => {
+        (Ok(_), None) => {
+            visitor.problem(diag(
+                Kind::Structure,
+                offset,
+                format!("the chunk at byte {offset} has a damaged header"),
+            ));
+            visitor.chunk(offset, length, None, false);
+        }
+        (Err(e), header) => {
             visitor.problem(diag(
                 kind_of(&e),
                 offset,
                 format!("the chunk at byte {offset} ({length} bytes) is damaged: {e}"),
             ));
-            visitor.chunk(offset, length, Some(&header), false);
+            visitor.chunk(offset, length, header.as_ref(), false);
         }
     }
 }
