@@ -85,12 +85,20 @@ pub enum RunError {
     Sim(std::io::Error),
 }
 
+/// A fault the simulated bench injects after some moves (`[sim.fault]`).
+enum PendingFault {
+    Theodolite(shaftcal_sim::geocom::SimTheodolite),
+    Drive(shaftcal_sim::canopen::DriveControl, u8, shaftcal_sim::canopen::Fault),
+}
+
 /// The motion side over the gimbal driver.
 pub struct GimbalMotion {
     gimbal: Option<Gimbal>,
     /// Total time of the moves.
     pub motion: Duration,
     status: crate::record::Channel<crate::record::messages::AxisStatus>,
+    moves: u32,
+    fault: Option<(u32, PendingFault)>,
 }
 
 fn axis_id(shaft: ShaftId) -> AxisId {
@@ -111,6 +119,23 @@ fn axis_key(shaft: ShaftId) -> &'static str {
 
 impl Motion for GimbalMotion {
     async fn move_to(&mut self, shaft: ShaftId, deg: f64) -> Result<f64, BenchError> {
+        self.moves += 1;
+        if self.fault.as_ref().is_some_and(|(n, _)| self.moves > *n) {
+            match self.fault.take().map(|f| f.1) {
+                Some(PendingFault::Theodolite(t)) => {
+                    for rpc in [crate::geocom::rpc::TMC_GET_ANGLE1, crate::geocom::rpc::TMC_GET_FACE] {
+                        t.inject(shaftcal_sim::geocom::ScheduledFault {
+                            trigger: shaftcal_sim::geocom::Trigger::EveryRpc { rpc },
+                            fault: shaftcal_sim::geocom::Fault::NoReply,
+                        });
+                    }
+                }
+                Some(PendingFault::Drive(c, node, f)) => {
+                    c.inject(node, f).await;
+                }
+                None => {}
+            }
+        }
         let g = self.gimbal.as_mut().ok_or(BenchError::Axis {
             axis: axis_key(shaft),
             reason: "the drives are not connected".into(),
@@ -288,7 +313,22 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
             stop_reason = Some(format!("the run log failed: {:?}", recorder.health()));
         }
     }
-    let teardown_problems = session.teardown(stopped != Some(Outcome::Aborted) || true).await;
+    // Teardown, always: quick stop, park, disable (also after an error or Ctrl-C).
+    let teardown_problems = session.teardown(true).await;
+    if let Ok(ev) = recorder.channel::<record::messages::ProcedureEvent>() {
+        let _ = ev.log(&record::messages::ProcedureEvent {
+            kind: record::messages::EventKind::StepEnd,
+            step: "teardown".into(),
+            step_index: 99,
+            attempt: 1,
+            text: Some(if teardown_problems.is_empty() {
+                "axes quick-stopped, parked and disabled".into()
+            } else {
+                format!("teardown problems: {}", teardown_problems.join("; "))
+            }),
+            outcome: None,
+        });
+    }
     if !teardown_problems.is_empty() {
         let msg = format!("teardown: {}", teardown_problems.join("; "));
         if stop_reason.is_none() {
@@ -769,10 +809,41 @@ impl Session {
             }));
         }
         let status = recorder.channel::<record::messages::AxisStatus>().map_err(|e| e.to_string())?;
+        let fault = match (cfg.sim.as_ref().and_then(|s| s.fault.as_ref()), &self.devices) {
+            (Some(f), Some(d)) => {
+                use crate::config::SimFaultKind as K;
+                let node = |axis: &Option<String>| match axis.as_deref() {
+                    Some("ins_azimuth") => cfg.axes.ins_azimuth.node_id,
+                    Some("star_azimuth") => cfg.axes.star_azimuth.node_id,
+                    _ => cfg.axes.star_pitch.node_id,
+                };
+                let pending = match f.kind {
+                    K::TheodoliteSilent => f
+                        .instrument
+                        .as_ref()
+                        .and_then(|i| d.theodolites.get(i))
+                        .map(|t| PendingFault::Theodolite(t.theodolite.clone())),
+                    K::DriveFault => Some(PendingFault::Drive(
+                        d.can.control.clone(),
+                        node(&f.axis),
+                        shaftcal_sim::canopen::Fault::Stall,
+                    )),
+                    K::HeartbeatLoss => Some(PendingFault::Drive(
+                        d.can.control.clone(),
+                        node(&f.axis),
+                        shaftcal_sim::canopen::Fault::HeartbeatStop(true),
+                    )),
+                };
+                pending.map(|p| (f.after_moves, p))
+            }
+            _ => None,
+        };
         let motion = GimbalMotion {
             gimbal: Some(gimbal),
             motion: Duration::ZERO,
             status,
+            moves: 0,
+            fault,
         };
         let operator = match &self.devices {
             Some(d) => Operator::Simulated {

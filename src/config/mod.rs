@@ -369,6 +369,36 @@ pub struct SimConfig {
     /// The theodolites' own errors (the same class for every instrument; each instrument draws
     /// its own values from these 1-sigma figures with the seed).
     pub instrument: SimInstrument,
+    /// A fault to inject during the run (for testing the failure paths).
+    pub fault: Option<SimFault>,
+}
+
+/// A fault the simulated bench injects after a number of moves.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimFault {
+    /// What fails.
+    pub kind: SimFaultKind,
+    /// It fails after this many shaft moves.
+    pub after_moves: u32,
+    /// The theodolite (for `theodolite_silent`).
+    #[serde(default)]
+    pub instrument: Option<String>,
+    /// The axis (for `drive_fault` and `heartbeat_loss`): ins_azimuth, star_azimuth, star_pitch.
+    #[serde(default)]
+    pub axis: Option<String>,
+}
+
+/// Kinds of injected fault.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SimFaultKind {
+    /// The theodolite stops answering angle requests.
+    TheodoliteSilent,
+    /// The drive's load stalls: a following-error fault that persists after a reset.
+    DriveFault,
+    /// The drive's heartbeat stops.
+    HeartbeatLoss,
 }
 
 impl Default for SimConfig {
@@ -380,6 +410,7 @@ impl Default for SimConfig {
             operator_sigma_as: 3.0,
             truth: SimTruth::default(),
             instrument: SimInstrument::default(),
+            fault: None,
         }
     }
 }
@@ -766,6 +797,21 @@ impl BenchConfig {
                 }
                 if !(s.noise_as >= 0.0) || !(s.operator_sigma_as >= 0.0) {
                     return err("sim.noise_as".into(), "noise figures must be ≥ 0".into());
+                }
+                if let Some(f) = &s.fault {
+                    match f.kind {
+                        SimFaultKind::TheodoliteSilent
+                            if !f.instrument.as_ref().is_some_and(|i| self.theodolites.contains_key(i)) =>
+                        {
+                            return err("sim.fault.instrument".into(), "name one of the configured theodolites".into());
+                        }
+                        SimFaultKind::DriveFault | SimFaultKind::HeartbeatLoss
+                            if !matches!(f.axis.as_deref(), Some("ins_azimuth" | "star_azimuth" | "star_pitch")) =>
+                        {
+                            return err("sim.fault.axis".into(), "name an axis: ins_azimuth, star_azimuth or star_pitch".into());
+                        }
+                        _ => {}
+                    }
                 }
             }
             _ => {}

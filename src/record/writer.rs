@@ -12,7 +12,7 @@ use std::fs::File;
 use std::io::{self, BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
-use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -109,6 +109,9 @@ impl Seek for DurableFile {
     }
 }
 
+/// How long the writer sleeps when the queue is empty.
+const POLL: Duration = Duration::from_millis(2);
+
 pub(crate) struct WriterThread {
     pub(crate) rx: Receiver<Cmd>,
     pub(crate) writer: mcap::Writer<DurableFile>,
@@ -137,26 +140,24 @@ impl WriterThread {
         let mut state = State::Writing(writer);
         let mut dirty = false;
         let mut last_flush = Instant::now();
-        // An idle writer has nothing to flush; wake up rarely.
-        const IDLE: Duration = Duration::from_secs(3600);
         loop {
-            let wait = if dirty {
-                (last_flush + options.flush_interval).saturating_duration_since(Instant::now())
-            } else {
-                IDLE
-            };
-            let cmd = match rx.recv_timeout(wait) {
+            // The queue is polled, not waited on: a blocked receiver would have every `log`
+            // call wake it (a futex syscall, and on a loaded machine often a switch to this
+            // thread in the middle of the caller's `log`). Polling every POLL costs a few
+            // hundred wake-ups a second and keeps `log` to a serialization and a queue push.
+            let cmd = match rx.try_recv() {
                 Ok(cmd) => cmd,
-                Err(RecvTimeoutError::Timeout) => {
-                    if dirty {
+                Err(TryRecvError::Empty) => {
+                    if dirty && last_flush.elapsed() >= options.flush_interval {
                         flush(&mut state, &shared);
                         dirty = false;
                         last_flush = Instant::now();
                     }
+                    std::thread::sleep(POLL);
                     continue;
                 }
                 // Every sender is gone without a `Finish`: the same as `Abandon`.
-                Err(RecvTimeoutError::Disconnected) => Cmd::Abandon,
+                Err(TryRecvError::Disconnected) => Cmd::Abandon,
             };
             match cmd {
                 Cmd::Message {

@@ -1,0 +1,175 @@
+//! `shaftcal run` end to end on the simulated bench, over the real protocols (GeoCOM on
+//! pseudo-terminals, CANopen over SLCAN on a pseudo-terminal): the default unit passes and its
+//! log re-analyses to the same estimates; Ctrl-C ends in ABORTED with the axes parked; a
+//! theodolite that stops answering, a drive fault and heartbeat loss each end in ERROR with the
+//! reason, the measurements so far in a readable log, and the drives disabled.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_shaftcal")
+}
+
+fn default_config() -> String {
+    std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("bench-configs/default.toml"))
+        .unwrap()
+}
+
+/// Run to completion; (exit code, stdout, run folder).
+fn run(config: &Path, out: &Path) -> (i32, String, PathBuf) {
+    let o = Command::new(bin())
+        .args(["run", config.to_str().unwrap(), "--quiet", "--out", out.to_str().unwrap()])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+    let dir = run_folder(&stdout);
+    (o.status.code().unwrap_or(-1), stdout + &String::from_utf8_lossy(&o.stderr), dir)
+}
+
+fn run_folder(stdout: &str) -> PathBuf {
+    stdout
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("run folder: "))
+        .map(PathBuf::from)
+        .unwrap_or_default()
+}
+
+fn report(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
+}
+
+fn events(dir: &Path) -> Vec<String> {
+    shaftcal::record::read_messages(dir.join("run.mcap"), "/procedure/event")
+        .unwrap()
+        .into_iter()
+        .filter_map(|m| m.payload["text"].as_str().map(String::from))
+        .collect()
+}
+
+fn assert_log_healthy_with_measurements(dir: &Path) -> usize {
+    let doctor = shaftcal::record::doctor(dir.join("run.mcap")).unwrap();
+    assert!(doctor.is_healthy(), "{doctor}");
+    let n = shaftcal::record::read_messages(dir.join("run.mcap"), "/procedure/measurement")
+        .unwrap()
+        .len();
+    assert!(n > 0, "no measurement in the log");
+    n
+}
+
+fn assert_torn_down(dir: &Path) {
+    let ev = events(dir);
+    assert!(
+        ev.iter().any(|t| t.contains("disabled") || t.contains("teardown problems")),
+        "no teardown record: {ev:?}"
+    );
+}
+
+#[test]
+fn default_unit_passes_and_its_log_reanalyses_identically() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("default.toml");
+    std::fs::write(&cfg, default_config()).unwrap();
+    let (code, out, dir) = run(&cfg, tmp.path());
+    assert_eq!(code, 0, "{out}");
+    assert!(out.contains("VERDICT: PASS"), "{out}");
+    let r = report(&dir);
+    assert_eq!(r["verdict"], "PASS");
+    assert!(r["measurements"].as_array().unwrap().len() > 200);
+    let html = std::fs::read_to_string(dir.join("report.html")).unwrap();
+    assert!(html.contains("<div class=\"verdict\" id=\"verdict\">PASS</div>"));
+    assert!(html.matches("<svg").count() >= 16, "plots of every sweep, fit and residuals");
+    let junit = std::fs::read_to_string(dir.join("junit.xml")).unwrap();
+    assert_eq!(junit.matches("<testcase").count(), r["evaluation"]["requirements"].as_array().unwrap().len());
+    assert!(std::fs::read_to_string(dir.join("compensation.toml")).unwrap().contains("[eps_theta]"));
+    assert_log_healthy_with_measurements(&dir);
+    assert_torn_down(&dir);
+
+    // Re-analysis from the log alone gives the same estimates and verdict.
+    let a = Command::new(bin())
+        .args(["analyze", dir.join("run.mcap").to_str().unwrap()])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&a.stdout);
+    assert_eq!(a.status.code(), Some(0), "{text}{}", String::from_utf8_lossy(&a.stderr));
+    assert!(text.contains("identical to the recorded ones"), "{text}");
+    let again = report(&dir.join("analysis"));
+    assert_eq!(again["evaluation"]["eps_theta"], r["evaluation"]["eps_theta"]);
+    assert_eq!(again["evaluation"]["offsets"], r["evaluation"]["offsets"]);
+}
+
+#[test]
+fn ctrl_c_during_a_sweep_ends_aborted_with_the_axes_parked() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("default.toml");
+    std::fs::write(&cfg, default_config()).unwrap();
+    let mut child = Command::new(bin())
+        .args(["run", cfg.to_str().unwrap(), "--out", tmp.path().to_str().unwrap()])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait for the INS azimuth sweep to start (the plain step lines on standard error).
+    let stderr = BufReader::new(child.stderr.take().unwrap());
+    let mut seen = Vec::new();
+    for line in stderr.lines() {
+        let line = line.unwrap();
+        seen.push(line.clone());
+        if line.starts_with("step: 6 INS azimuth shaft") {
+            break;
+        }
+    }
+    assert!(seen.last().unwrap().starts_with("step: 6"), "{seen:?}");
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(3), "{stdout}");
+    assert!(stdout.contains("VERDICT: ABORTED"), "{stdout}");
+    let dir = run_folder(&stdout);
+    assert_eq!(report(&dir)["verdict"], "ABORTED");
+    assert_log_healthy_with_measurements(&dir);
+    let ev = events(&dir);
+    assert!(ev.iter().any(|t| t == "axes quick-stopped, parked and disabled"), "{ev:?}");
+}
+
+fn faulted(fault: &str) -> (serde_json::Value, String, PathBuf, tempfile::TempDir) {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("fault.toml");
+    std::fs::write(&cfg, format!("{}\n[sim.fault]\n{fault}\n", default_config())).unwrap();
+    let (code, out, dir) = run(&cfg, tmp.path());
+    assert_eq!(code, 2, "{out}");
+    assert!(out.contains("VERDICT: ERROR"), "{out}");
+    let r = report(&dir);
+    assert_eq!(r["verdict"], "ERROR");
+    assert_log_healthy_with_measurements(&dir);
+    assert_torn_down(&dir);
+    (r, out, dir, tmp)
+}
+
+#[test]
+fn a_theodolite_that_stops_answering_ends_in_error() {
+    let (r, out, _dir, _tmp) = faulted("kind = \"theodolite_silent\"\nafter_moves = 20\ninstrument = \"T1\"");
+    let why = r["header"]["stop_reason"].as_str().unwrap();
+    assert!(why.contains("theodolite T1"), "{why}\n{out}");
+}
+
+#[test]
+fn a_drive_fault_ends_in_error() {
+    let (r, out, _dir, _tmp) = faulted("kind = \"drive_fault\"\nafter_moves = 20\naxis = \"ins_azimuth\"");
+    let why = r["header"]["stop_reason"].as_str().unwrap();
+    assert!(why.contains("axis ins_azimuth"), "{why}\n{out}");
+}
+
+#[test]
+fn heartbeat_loss_ends_in_error() {
+    let (r, out, _dir, _tmp) = faulted("kind = \"heartbeat_loss\"\nafter_moves = 20\naxis = \"star_pitch\"");
+    let why = r["header"]["stop_reason"].as_str().unwrap();
+    assert!(why.to_lowercase().contains("heartbeat") || why.contains("star_pitch"), "{why}\n{out}");
+}
