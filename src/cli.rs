@@ -15,6 +15,8 @@ pub struct Cli {
 }
 
 /// Subcommands.
+// Parsed once per process: the size difference between variants does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// The error model: batch evaluation and the transfer-error budget.
@@ -118,6 +120,7 @@ pub struct SweepArgs {
 }
 
 /// `shaftcal model ...`
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Subcommand)]
 pub enum ModelCommand {
     /// Evaluate a JSON batch of model cases (model-eval.md); FILE or standard input.

@@ -80,7 +80,11 @@ async fn calibration_run(
         progress: !quiet && tty,
         step_lines: !quiet && !tty,
     };
-    eprintln!("shaftcal {}: calibration run of {}", env!("CARGO_PKG_VERSION"), config.display());
+    eprintln!(
+        "shaftcal {}: calibration run of {}",
+        env!("CARGO_PKG_VERSION"),
+        config.display()
+    );
     let summary = match shaftcal::run::run(&config, opts).await {
         Ok(s) => s,
         Err(e) => {

@@ -88,7 +88,11 @@ pub enum RunError {
 /// A fault the simulated bench injects after some moves (`[sim.fault]`).
 enum PendingFault {
     Theodolite(shaftcal_sim::geocom::SimTheodolite),
-    Drive(shaftcal_sim::canopen::DriveControl, u8, shaftcal_sim::canopen::Fault),
+    Drive(
+        shaftcal_sim::canopen::DriveControl,
+        u8,
+        shaftcal_sim::canopen::Fault,
+    ),
 }
 
 /// The motion side over the gimbal driver.
@@ -123,7 +127,10 @@ impl Motion for GimbalMotion {
         if self.fault.as_ref().is_some_and(|(n, _)| self.moves > *n) {
             match self.fault.take().map(|f| f.1) {
                 Some(PendingFault::Theodolite(t)) => {
-                    for rpc in [crate::geocom::rpc::TMC_GET_ANGLE1, crate::geocom::rpc::TMC_GET_FACE] {
+                    for rpc in [
+                        crate::geocom::rpc::TMC_GET_ANGLE1,
+                        crate::geocom::rpc::TMC_GET_FACE,
+                    ] {
                         t.inject(shaftcal_sim::geocom::ScheduledFault {
                             trigger: shaftcal_sim::geocom::Trigger::EveryRpc { rpc },
                             fault: shaftcal_sim::geocom::Fault::NoReply,
@@ -217,7 +224,10 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
     })?;
     let recorder = Recorder::create(dir.join("run.mcap"), RecorderOptions::default())?;
     let started = utc_now();
-    let operator_name = opts.operator.clone().unwrap_or_else(|| cfg.station.operator.clone());
+    let operator_name = opts
+        .operator
+        .clone()
+        .unwrap_or_else(|| cfg.station.operator.clone());
     recorder.metadata(&record::metadata::UnitUnderTest {
         serial: cfg.unit.serial.clone(),
         part_number: cfg.unit.model.clone(),
@@ -232,7 +242,9 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
     })?;
     recorder.configuration(
         &record::metadata::Configuration {
-            file_name: config_path.file_name().map(|f| f.to_string_lossy().into_owned()),
+            file_name: config_path
+                .file_name()
+                .map(|f| f.to_string_lossy().into_owned()),
             content: serde_json::to_value(&cfg).unwrap_or_default(),
         },
         Some(config_bytes),
@@ -359,18 +371,31 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
         stop_reason: stop_reason.clone(),
     };
     log_results(&recorder, &evaluation);
-    let mut files = write_reports(&dir, &header, &evaluation, &measurements).map_err(|source| RunError::Io {
-        path: dir.clone(),
-        source,
+    let mut files = write_reports(&dir, &header, &evaluation, &measurements).map_err(|source| {
+        RunError::Io {
+            path: dir.clone(),
+            source,
+        }
     })?;
     let motion = session.motion_time();
-    let measuring = session.bench.as_ref().map_or(Duration::ZERO, |b| b.measuring());
+    let measuring = session
+        .bench
+        .as_ref()
+        .map_or(Duration::ZERO, |b| b.measuring());
     session.stop_devices();
     let result = record::metadata::RunResult {
         outcome: to_record_outcome(evaluation.verdict),
         reason: stop_reason.clone(),
-        steps_passed: evaluation.requirements.iter().filter(|r| r.outcome == Outcome::Pass).count() as u32,
-        steps_failed: evaluation.requirements.iter().filter(|r| r.outcome == Outcome::Fail).count() as u32,
+        steps_passed: evaluation
+            .requirements
+            .iter()
+            .filter(|r| r.outcome == Outcome::Pass)
+            .count() as u32,
+        steps_failed: evaluation
+            .requirements
+            .iter()
+            .filter(|r| r.outcome == Outcome::Fail)
+            .count() as u32,
     };
     let mut verdict = evaluation.verdict;
     match recorder.finish(&result) {
@@ -444,7 +469,14 @@ fn log_results(recorder: &Recorder, e: &Evaluation) {
                         })
                         .collect(),
                     covariance: vec![c[0][0], c[0][1], c[1][0], c[1][1]],
-                    residuals_arcsec: r.fit.residuals_as.iter().flatten().copied().filter(|v| v.is_finite()).collect(),
+                    residuals_arcsec: r
+                        .fit
+                        .residuals_as
+                        .iter()
+                        .flatten()
+                        .copied()
+                        .filter(|v| v.is_finite())
+                        .collect(),
                     rms_residual_arcsec: r.fit.rms_as,
                     observations: r.fit.n_used as u32,
                 });
@@ -483,7 +515,11 @@ pub async fn ad_hoc_sweep(args: &crate::cli::SweepArgs) -> Result<String, RunErr
         "ins_azimuth" => ShaftId::InsAzimuth,
         "star_azimuth" => ShaftId::StarAzimuth,
         "star_pitch" => ShaftId::StarPitch,
-        other => return Err(bad(format!("unknown axis `{other}`: use ins_azimuth, star_azimuth or star_pitch"))),
+        other => {
+            return Err(bad(format!(
+                "unknown axis `{other}`: use ins_azimuth, star_azimuth or star_pitch"
+            )));
+        }
     };
     let station = StationId::ALL
         .into_iter()
@@ -507,14 +543,20 @@ pub async fn ad_hoc_sweep(args: &crate::cli::SweepArgs) -> Result<String, RunErr
     }
     let n = ((args.to - args.from).abs() / args.step).floor() as usize;
     let dir_sign = if args.to >= args.from { 1.0 } else { -1.0 };
-    let positions: Vec<f64> = (0..=n).map(|k| args.from + dir_sign * args.step * k as f64).collect();
+    let positions: Vec<f64> = (0..=n)
+        .map(|k| args.from + dir_sign * args.step * k as f64)
+        .collect();
     let out_root = args.out.clone().unwrap_or_else(|| cfg.output_dir.clone());
     let dir = out_root.join(format!("sweep-{}-{}", args.axis, stamp_for_folder()));
-    std::fs::create_dir_all(&dir).map_err(|source| RunError::Io { path: dir.clone(), source })?;
+    std::fs::create_dir_all(&dir).map_err(|source| RunError::Io {
+        path: dir.clone(),
+        source,
+    })?;
     let recorder = Recorder::create(dir.join("sweep.mcap"), RecorderOptions::default())?;
     let mut session = Session::connect(&cfg, &recorder).await;
     let meas = recorder.channel_on::<MeasurementRecord>(MeasurementRecord::TOPIC)?;
-    let mut csv = String::from("position_deg,actual_deg,hz_deg,zenith_deg,collimation_as,index_as\n");
+    let mut csv =
+        String::from("position_deg,actual_deg,hz_deg,zenith_deg,collimation_as,index_as\n");
     let mut outcome = Ok(());
     if let (None, Some(bench)) = (&session.error, session.bench.as_mut()) {
         let target = station_target(station);
@@ -531,7 +573,11 @@ pub async fn ad_hoc_sweep(args: &crate::cli::SweepArgs) -> Result<String, RunErr
             match r {
                 Ok((actual, pairs)) => {
                     let mut shafts_deg = [0.0; 3];
-                    shafts_deg[match shaft { ShaftId::InsAzimuth => 0, ShaftId::StarAzimuth => 1, ShaftId::StarPitch => 2 }] = actual;
+                    shafts_deg[match shaft {
+                        ShaftId::InsAzimuth => 0,
+                        ShaftId::StarAzimuth => 1,
+                        ShaftId::StarPitch => 2,
+                    }] = actual;
                     let m = Measurement {
                         step: Step::AdHoc,
                         role: Role::Sweep(k as u32),
@@ -564,7 +610,10 @@ pub async fn ad_hoc_sweep(args: &crate::cli::SweepArgs) -> Result<String, RunErr
     }
     let problems = session.teardown(true).await;
     session.stop_devices();
-    std::fs::write(dir.join("sweep.csv"), &csv).map_err(|source| RunError::Io { path: dir.clone(), source })?;
+    std::fs::write(dir.join("sweep.csv"), &csv).map_err(|source| RunError::Io {
+        path: dir.clone(),
+        source,
+    })?;
     let verdict = match (&outcome, problems.is_empty()) {
         (Ok(()), true) => Outcome::Pass,
         (Err(e), _) if e.contains("aborted") => Outcome::Aborted,
@@ -577,14 +626,28 @@ pub async fn ad_hoc_sweep(args: &crate::cli::SweepArgs) -> Result<String, RunErr
         steps_failed: 0,
     })?;
     let mut s = String::new();
-    let _ = writeln!(s, "sweep of {} from {} to {} step {} read at {}: {} positions", args.axis, args.from, args.to, args.step, args.station, csv.lines().count() - 1);
+    let _ = writeln!(
+        s,
+        "sweep of {} from {} to {} step {} read at {}: {} positions",
+        args.axis,
+        args.from,
+        args.to,
+        args.step,
+        args.station,
+        csv.lines().count() - 1
+    );
     if let Err(e) = &outcome {
         let _ = writeln!(s, "stopped: {e}");
     }
     for p in &problems {
         let _ = writeln!(s, "teardown: {p}");
     }
-    let _ = writeln!(s, "  {}\n  {}", dir.join("sweep.csv").display(), finished.path.display());
+    let _ = writeln!(
+        s,
+        "  {}\n  {}",
+        dir.join("sweep.csv").display(),
+        finished.path.display()
+    );
     Ok(s)
 }
 
@@ -619,7 +682,10 @@ impl record::messages::Payload for MeasurementRecord {
 }
 
 /// A GeoCOM exchange record as logged.
-fn exchange_record(instrument: &str, x: &crate::geocom::Exchange) -> record::messages::TheodoliteExchange {
+fn exchange_record(
+    instrument: &str,
+    x: &crate::geocom::Exchange,
+) -> record::messages::TheodoliteExchange {
     use crate::geocom::Outcome as O;
     use record::messages::ExchangeOutcome as E;
     let (outcome, return_code, error) = match &x.outcome {
@@ -627,10 +693,18 @@ fn exchange_record(instrument: &str, x: &crate::geocom::Exchange) -> record::mes
         O::Warning { code, .. } => (E::Warning, Some(*code), None),
         O::InstrumentError { code, .. } => (E::InstrumentError, Some(*code), None),
         O::ComError { code, .. } => (E::ComError, Some(*code), None),
-        O::Timeout => (E::Timeout, None, Some("no reply within the timeout".to_string())),
+        O::Timeout => (
+            E::Timeout,
+            None,
+            Some("no reply within the timeout".to_string()),
+        ),
         O::Framing { error, .. } => (E::Framing, None, Some(error.clone())),
         O::Decode { error, .. } => (E::Decode, None, Some(error.clone())),
-        O::MissingCrc => (E::MissingCrc, None, Some("reply without the expected CRC".to_string())),
+        O::MissingCrc => (
+            E::MissingCrc,
+            None,
+            Some("reply without the expected CRC".to_string()),
+        ),
         O::Closed => (E::Closed, None, Some("the port closed".to_string())),
         O::Io { error, .. } => (E::Io, None, Some(error.clone())),
     };
@@ -650,7 +724,10 @@ fn exchange_record(instrument: &str, x: &crate::geocom::Exchange) -> record::mes
 }
 
 /// An angle reading as logged: degrees and arcseconds.
-fn angle_record(instrument: &str, a: &crate::geocom::AngleComplete) -> record::messages::AngleMeasurement {
+fn angle_record(
+    instrument: &str,
+    a: &crate::geocom::AngleComplete,
+) -> record::messages::AngleMeasurement {
     let as_ = |r: f64| r.to_degrees() * 3600.0;
     record::messages::AngleMeasurement {
         instrument: instrument.to_string(),
@@ -672,7 +749,13 @@ fn hex(bytes: &[u8]) -> String {
 
 fn sanitize(s: &str) -> String {
     s.chars()
-        .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
         .collect()
 }
 
@@ -708,7 +791,10 @@ impl Session {
         let sim = cfg.backend == Backend::Sim;
         let scale = cfg.sim.as_ref().map_or(1.0, |s| s.time_scale.max(1.0));
         if sim {
-            self.devices = Some(devices::start(cfg).map_err(|e| format!("cannot start the simulated bench: {e}"))?);
+            self.devices = Some(
+                devices::start(cfg)
+                    .map_err(|e| format!("cannot start the simulated bench: {e}"))?,
+            );
         }
         let mut clients = BTreeMap::new();
         for (name, t) in &cfg.theodolites {
@@ -723,9 +809,11 @@ impl Session {
                 crc: t.crc,
                 ..ClientOptions::default()
             };
-            let mut c = Client::open(&port, t.baud, opts)
-                .await
-                .map_err(|e| format!("theodolite {name} on {port}: {e} (check the cable, the port and the baud rate)"))?;
+            let mut c = Client::open(&port, t.baud, opts).await.map_err(|e| {
+                format!(
+                    "theodolite {name} on {port}: {e} (check the cable, the port and the baud rate)"
+                )
+            })?;
             let info = c
                 .identify()
                 .await
@@ -739,7 +827,11 @@ impl Session {
             500_000 => Bitrate::K500,
             250_000 => Bitrate::K250,
             125_000 => Bitrate::K125,
-            other => return Err(format!("CAN bitrate {other} is not supported by the SLCAN link: use 1000000, 500000, 250000 or 125000")),
+            other => {
+                return Err(format!(
+                    "CAN bitrate {other} is not supported by the SLCAN link: use 1000000, 500000, 250000 or 125000"
+                ));
+            }
         };
         let master_cfg = MasterConfig {
             sdo_timeout: Duration::from_millis(cfg.can.sdo_timeout_ms),
@@ -765,7 +857,9 @@ impl Session {
             }
         };
         // Every CAN frame into the log.
-        let frames = recorder.channel::<record::messages::CanFrame>().map_err(|e| e.to_string())?;
+        let frames = recorder
+            .channel::<record::messages::CanFrame>()
+            .map_err(|e| e.to_string())?;
         let mut rx = master.frame_records();
         let iface = match cfg.can.transport {
             CanTransport::Slcan => "slcan".to_string(),
@@ -776,8 +870,12 @@ impl Session {
                 let _ = frames.log(&record::messages::CanFrame {
                     interface: iface.clone(),
                     direction: match f.direction {
-                        crate::canopen::master::FrameDirection::Rx => record::messages::Direction::Rx,
-                        crate::canopen::master::FrameDirection::Tx => record::messages::Direction::Tx,
+                        crate::canopen::master::FrameDirection::Rx => {
+                            record::messages::Direction::Rx
+                        }
+                        crate::canopen::master::FrameDirection::Tx => {
+                            record::messages::Direction::Tx
+                        }
                     },
                     id: f.id,
                     extended: f.extended,
@@ -790,7 +888,11 @@ impl Session {
         let mut gcfg = devices::gimbal_config(cfg);
         if sim {
             // The settle dwell is simulated time too.
-            for a in [&mut gcfg.ins_azimuth, &mut gcfg.star_azimuth, &mut gcfg.star_pitch] {
+            for a in [
+                &mut gcfg.ins_azimuth,
+                &mut gcfg.star_azimuth,
+                &mut gcfg.star_pitch,
+            ] {
                 a.settle_dwell_ms = ((a.settle_dwell_ms as f64 / scale).ceil() as u64).max(2);
             }
         }
@@ -808,8 +910,13 @@ impl Session {
                 "drive_limits_deg": ax.drive_limits_deg(),
             }));
         }
-        let status = recorder.channel::<record::messages::AxisStatus>().map_err(|e| e.to_string())?;
-        let fault = match (cfg.sim.as_ref().and_then(|s| s.fault.as_ref()), &self.devices) {
+        let status = recorder
+            .channel::<record::messages::AxisStatus>()
+            .map_err(|e| e.to_string())?;
+        let fault = match (
+            cfg.sim.as_ref().and_then(|s| s.fault.as_ref()),
+            &self.devices,
+        ) {
             (Some(f), Some(d)) => {
                 use crate::config::SimFaultKind as K;
                 let node = |axis: &Option<String>| match axis.as_deref() {
@@ -874,11 +981,19 @@ impl Session {
         let record = Box::new(move |r: BenchRecord| -> Result<(), BenchError> {
             let _g = health.lock().unwrap_or_else(PoisonError::into_inner);
             let res = match r {
-                BenchRecord::Exchanges { instrument, exchanges: xs } => {
+                BenchRecord::Exchanges {
+                    instrument,
+                    exchanges: xs,
+                } => {
                     let who = names.get(&instrument).cloned().unwrap_or(instrument);
-                    xs.iter().try_for_each(|x| exchanges.log(&exchange_record(&who, x)))
+                    xs.iter()
+                        .try_for_each(|x| exchanges.log(&exchange_record(&who, x)))
                 }
-                BenchRecord::TwoFace { instrument, reading, .. } => {
+                BenchRecord::TwoFace {
+                    instrument,
+                    reading,
+                    ..
+                } => {
                     let who = names.get(&instrument).cloned().unwrap_or(instrument);
                     [&reading.face_one, &reading.face_two]
                         .into_iter()
@@ -895,7 +1010,13 @@ impl Session {
             };
             res.map_err(|e| BenchError::Record(e.to_string()))
         });
-        self.bench = Some(HilBench::new(clients, cfg.stations.clone(), operator, motion, record));
+        self.bench = Some(HilBench::new(
+            clients,
+            cfg.stations.clone(),
+            operator,
+            motion,
+            record,
+        ));
         self.master = Some((master, tasks));
         Ok(())
     }
@@ -943,7 +1064,9 @@ impl Session {
     }
 
     fn motion_time(&mut self) -> Duration {
-        self.bench.as_mut().map_or(Duration::ZERO, |b| b.motion_mut().motion)
+        self.bench
+            .as_mut()
+            .map_or(Duration::ZERO, |b| b.motion_mut().motion)
     }
 
     fn stop_devices(&mut self) {
@@ -972,7 +1095,11 @@ fn console_prompt(msg: &str) -> Result<(), BenchError> {
 
 /// Progress bars per phase and the current step.
 struct ProgressUi {
-    bars: Option<(indicatif::MultiProgress, indicatif::ProgressBar, Mutex<Option<indicatif::ProgressBar>>)>,
+    bars: Option<(
+        indicatif::MultiProgress,
+        indicatif::ProgressBar,
+        Mutex<Option<indicatif::ProgressBar>>,
+    )>,
     lines: bool,
 }
 
@@ -984,9 +1111,11 @@ impl ProgressUi {
         let mp = indicatif::MultiProgress::new();
         let total = mp.add(indicatif::ProgressBar::new(9));
         total.set_style(
-            indicatif::ProgressStyle::with_template("{prefix:>9} [{bar:30}] {pos}/{len} steps  {msg}")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-                .progress_chars("=> "),
+            indicatif::ProgressStyle::with_template(
+                "{prefix:>9} [{bar:30}] {pos}/{len} steps  {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
         );
         total.set_prefix("run");
         ProgressUi {
@@ -1013,9 +1142,11 @@ impl ProgressUi {
             Progress::StepStart { step: s, positions } => {
                 let b = mp.add(indicatif::ProgressBar::new(*positions));
                 b.set_style(
-                    indicatif::ProgressStyle::with_template("{prefix:>9} [{bar:30}] {pos}/{len}  {msg}")
-                        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-                        .progress_chars("=> "),
+                    indicatif::ProgressStyle::with_template(
+                        "{prefix:>9} [{bar:30}] {pos}/{len}  {msg}",
+                    )
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                    .progress_chars("=> "),
                 );
                 b.set_prefix("step");
                 b.set_message(s.title());

@@ -22,7 +22,9 @@ use crate::run::MeasurementRecord;
 pub async fn probe(config: &Path) -> anyhow::Result<ExitCode> {
     let cfg = BenchConfig::from_file(config)?;
     let devices = match cfg.backend {
-        Backend::Sim => Some(crate::simbench::devices::start(&cfg).context("cannot start the simulated bench")?),
+        Backend::Sim => Some(
+            crate::simbench::devices::start(&cfg).context("cannot start the simulated bench")?,
+        ),
         Backend::Hardware => None,
     };
     let mut all_ok = true;
@@ -38,10 +40,16 @@ pub async fn probe(config: &Path) -> anyhow::Result<ExitCode> {
             ..ClientOptions::default()
         };
         match crate::geocom::probe(&port, t.baud, opts).await {
-            Ok(info) => println!("{}", serde_json::json!({"theodolite": name, "port": port, "info": info})),
+            Ok(info) => println!(
+                "{}",
+                serde_json::json!({"theodolite": name, "port": port, "info": info})
+            ),
             Err(e) => {
                 all_ok = false;
-                println!("{}", serde_json::json!({"theodolite": name, "port": port, "error": e.to_string()}));
+                println!(
+                    "{}",
+                    serde_json::json!({"theodolite": name, "port": port, "error": e.to_string()})
+                );
             }
         }
     }
@@ -86,7 +94,11 @@ pub async fn probe(config: &Path) -> anyhow::Result<ExitCode> {
     if let Some(d) = devices {
         d.stop();
     }
-    Ok(if all_ok { ExitCode::SUCCESS } else { ExitCode::from(2) })
+    Ok(if all_ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(2)
+    })
 }
 
 /// `shaftcal analyze RUN.mcap`: read the configuration and every measurement from the log, run
@@ -98,14 +110,21 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
         .iter()
         .find(|m| m.name == "configuration")
         .and_then(|m| m.values.get("content"))
-        .context("the log has no `configuration` metadata record: it was not written by `shaftcal run`")?;
-    let cfg: BenchConfig = serde_json::from_str(content).context("the recorded configuration cannot be read")?;
-    let ms: Vec<Measurement> = crate::record::read_typed::<MeasurementRecord>(run, MeasurementRecord::TOPIC)?
-        .into_iter()
-        .map(|m| m.payload.0)
-        .collect();
+        .context(
+            "the log has no `configuration` metadata record: it was not written by `shaftcal run`",
+        )?;
+    let cfg: BenchConfig =
+        serde_json::from_str(content).context("the recorded configuration cannot be read")?;
+    let ms: Vec<Measurement> =
+        crate::record::read_typed::<MeasurementRecord>(run, MeasurementRecord::TOPIC)?
+            .into_iter()
+            .map(|m| m.payload.0)
+            .collect();
     if ms.is_empty() {
-        bail!("the log holds no measurements ({}): nothing to analyse", MeasurementRecord::TOPIC);
+        bail!(
+            "the log holds no measurements ({}): nothing to analyse",
+            MeasurementRecord::TOPIC
+        );
     }
     let result = info.metadata.iter().find(|m| m.name == "result");
     let stopped = result
@@ -123,9 +142,17 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
         .into_iter()
         .map(|m| m.payload)
         .collect();
-    let recomputed = [&e.ins_shaft, &e.star_shaft, &e.pitch_shaft, &e.pitch_reversal];
+    let recomputed = [
+        &e.ins_shaft,
+        &e.star_shaft,
+        &e.pitch_shaft,
+        &e.pitch_reversal,
+    ];
     let mut identical = recorded.len() == recomputed.iter().filter(|r| r.is_some()).count();
-    for (rec, now) in recorded.iter().zip(recomputed.iter().filter_map(|r| r.as_ref())) {
+    for (rec, now) in recorded
+        .iter()
+        .zip(recomputed.iter().filter_map(|r| r.as_ref()))
+    {
         for (k, p) in rec.parameters.iter().enumerate() {
             if p.value != now.tilt.value_as[k] || p.sigma != now.tilt.sigma_as[k] {
                 identical = false;
@@ -165,13 +192,21 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
     println!(
         "\n{} measurements re-analysed; estimates {} the recorded ones.",
         ms.len(),
-        if identical { "identical to" } else { "DIFFER from" }
+        if identical {
+            "identical to"
+        } else {
+            "DIFFER from"
+        }
     );
     for f in files {
         println!("  {}", f.display());
     }
     println!("VERDICT: {}", e.verdict.as_str());
-    Ok(ExitCode::from(if identical { e.verdict.exit_code() } else { 2 }))
+    Ok(ExitCode::from(if identical {
+        e.verdict.exit_code()
+    } else {
+        2
+    }))
 }
 
 /// `shaftcal sweep`: see [`crate::run::ad_hoc_sweep`].

@@ -16,7 +16,9 @@ fn config(name: &str) -> BenchConfig {
 }
 
 fn run(cfg: &BenchConfig) -> Evaluation {
-    let rt = tokio::runtime::Builder::new_current_thread().build().unwrap();
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .build()
+        .unwrap();
     let mut bench = DirectSim::new(cfg);
     let mut progress = |_: &_, _: Option<&_>| {};
     let ms = rt.block_on(async {
@@ -40,14 +42,22 @@ fn default_unit_passes_and_recovers_the_truth() {
     let check = |what: &str, est: [f64; 2], sigma: [f64; 2], truth: [f64; 2]| {
         for k in 0..2 {
             let z = (est[k] - truth[k]) / sigma[k];
-            println!("{what}[{k}]: {:.3} ± {:.3} vs {:.3} (z {z:.2})", est[k], sigma[k], truth[k]);
+            println!(
+                "{what}[{k}]: {:.3} ± {:.3} vs {:.3} (z {z:.2})",
+                est[k], sigma[k], truth[k]
+            );
             assert!(z.abs() < 4.0, "{what}[{k}]");
         }
     };
     let b = e.ins_shaft.as_ref().unwrap();
     check("eps_beta", b.tilt.value_as, b.tilt.sigma_as, t.eps_beta_as);
     let g = e.star_shaft.as_ref().unwrap();
-    check("eps_gamma", g.tilt.value_as, g.tilt.sigma_as, t.eps_gamma_as);
+    check(
+        "eps_gamma",
+        g.tilt.value_as,
+        g.tilt.sigma_as,
+        t.eps_gamma_as,
+    );
     let th = e.eps_theta.as_ref().unwrap();
     check("eps_theta", th.value_as, th.sigma_as, t.eps_theta_as);
     let o = e.offsets.unwrap();
@@ -90,14 +100,20 @@ fn reported_sigmas_match_the_scatter_over_seeds() {
     let n = z.len() as f64;
     let rms = (z.iter().map(|v| v * v).sum::<f64>() / n).sqrt();
     println!("{} normalised errors, RMS {rms:.3}", z.len());
-    assert!((0.7..=1.3).contains(&rms), "reported sigmas disagree with the scatter: RMS z = {rms}");
+    assert!(
+        (0.7..=1.3).contains(&rms),
+        "reported sigmas disagree with the scatter: RMS z = {rms}"
+    );
     // Every estimate of the first five seeds within three reported sigmas (over all 20 seeds and
     // 9 components, a Gaussian puts about one value in 200 beyond 3 sigma by chance).
     assert!(z[..30].iter().all(|v| v.abs() < 3.0), "{z:?}");
     let rms_off = (z_off.iter().map(|v| v * v).sum::<f64>() / z_off.len() as f64).sqrt();
     println!("{} normalised offset errors, RMS {rms_off:.3}", z_off.len());
     assert!(z_off[..15].iter().all(|v| v.abs() < 3.0), "{z_off:?}");
-    assert!((0.7..=1.3).contains(&rms_off), "offset sigmas disagree with the scatter: RMS z = {rms_off}");
+    assert!(
+        (0.7..=1.3).contains(&rms_off),
+        "offset sigmas disagree with the scatter: RMS z = {rms_off}"
+    );
 }
 
 #[test]

@@ -13,20 +13,32 @@ fn bin() -> &'static str {
 }
 
 fn default_config() -> String {
-    std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("bench-configs/default.toml"))
-        .unwrap()
+    std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("bench-configs/default.toml"),
+    )
+    .unwrap()
 }
 
 /// Run to completion; (exit code, stdout, run folder).
 fn run(config: &Path, out: &Path) -> (i32, String, PathBuf) {
     let o = Command::new(bin())
-        .args(["run", config.to_str().unwrap(), "--quiet", "--out", out.to_str().unwrap()])
+        .args([
+            "run",
+            config.to_str().unwrap(),
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ])
         .stdin(Stdio::null())
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
     let dir = run_folder(&stdout);
-    (o.status.code().unwrap_or(-1), stdout + &String::from_utf8_lossy(&o.stderr), dir)
+    (
+        o.status.code().unwrap_or(-1),
+        stdout + &String::from_utf8_lossy(&o.stderr),
+        dir,
+    )
 }
 
 fn run_folder(stdout: &str) -> PathBuf {
@@ -62,7 +74,8 @@ fn assert_log_healthy_with_measurements(dir: &Path) -> usize {
 fn assert_torn_down(dir: &Path) {
     let ev = events(dir);
     assert!(
-        ev.iter().any(|t| t.contains("disabled") || t.contains("teardown problems")),
+        ev.iter()
+            .any(|t| t.contains("disabled") || t.contains("teardown problems")),
         "no teardown record: {ev:?}"
     );
 }
@@ -80,10 +93,20 @@ fn default_unit_passes_and_its_log_reanalyses_identically() {
     assert!(r["measurements"].as_array().unwrap().len() > 200);
     let html = std::fs::read_to_string(dir.join("report.html")).unwrap();
     assert!(html.contains("<div class=\"verdict\" id=\"verdict\">PASS</div>"));
-    assert!(html.matches("<svg").count() >= 16, "plots of every sweep, fit and residuals");
+    assert!(
+        html.matches("<svg").count() >= 16,
+        "plots of every sweep, fit and residuals"
+    );
     let junit = std::fs::read_to_string(dir.join("junit.xml")).unwrap();
-    assert_eq!(junit.matches("<testcase").count(), r["evaluation"]["requirements"].as_array().unwrap().len());
-    assert!(std::fs::read_to_string(dir.join("compensation.toml")).unwrap().contains("[eps_theta]"));
+    assert_eq!(
+        junit.matches("<testcase").count(),
+        r["evaluation"]["requirements"].as_array().unwrap().len()
+    );
+    assert!(
+        std::fs::read_to_string(dir.join("compensation.toml"))
+            .unwrap()
+            .contains("[eps_theta]")
+    );
     assert_log_healthy_with_measurements(&dir);
     assert_torn_down(&dir);
 
@@ -93,10 +116,18 @@ fn default_unit_passes_and_its_log_reanalyses_identically() {
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&a.stdout);
-    assert_eq!(a.status.code(), Some(0), "{text}{}", String::from_utf8_lossy(&a.stderr));
+    assert_eq!(
+        a.status.code(),
+        Some(0),
+        "{text}{}",
+        String::from_utf8_lossy(&a.stderr)
+    );
     assert!(text.contains("identical to the recorded ones"), "{text}");
     let again = report(&dir.join("analysis"));
-    assert_eq!(again["evaluation"]["eps_theta"], r["evaluation"]["eps_theta"]);
+    assert_eq!(
+        again["evaluation"]["eps_theta"],
+        r["evaluation"]["eps_theta"]
+    );
     assert_eq!(again["evaluation"]["offsets"], r["evaluation"]["offsets"]);
 }
 
@@ -106,7 +137,12 @@ fn ctrl_c_during_a_sweep_ends_aborted_with_the_axes_parked() {
     let cfg = tmp.path().join("default.toml");
     std::fs::write(&cfg, default_config()).unwrap();
     let mut child = Command::new(bin())
-        .args(["run", cfg.to_str().unwrap(), "--out", tmp.path().to_str().unwrap()])
+        .args([
+            "run",
+            cfg.to_str().unwrap(),
+            "--out",
+            tmp.path().to_str().unwrap(),
+        ])
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -136,13 +172,21 @@ fn ctrl_c_during_a_sweep_ends_aborted_with_the_axes_parked() {
     assert_eq!(report(&dir)["verdict"], "ABORTED");
     assert_log_healthy_with_measurements(&dir);
     let ev = events(&dir);
-    assert!(ev.iter().any(|t| t == "axes quick-stopped, parked and disabled"), "{ev:?}");
+    assert!(
+        ev.iter()
+            .any(|t| t == "axes quick-stopped, parked and disabled"),
+        "{ev:?}"
+    );
 }
 
 fn faulted(fault: &str) -> (serde_json::Value, String, PathBuf, tempfile::TempDir) {
     let tmp = tempfile::tempdir().unwrap();
     let cfg = tmp.path().join("fault.toml");
-    std::fs::write(&cfg, format!("{}\n[sim.fault]\n{fault}\n", default_config())).unwrap();
+    std::fs::write(
+        &cfg,
+        format!("{}\n[sim.fault]\n{fault}\n", default_config()),
+    )
+    .unwrap();
     let (code, out, dir) = run(&cfg, tmp.path());
     assert_eq!(code, 2, "{out}");
     assert!(out.contains("VERDICT: ERROR"), "{out}");
@@ -155,21 +199,27 @@ fn faulted(fault: &str) -> (serde_json::Value, String, PathBuf, tempfile::TempDi
 
 #[test]
 fn a_theodolite_that_stops_answering_ends_in_error() {
-    let (r, out, _dir, _tmp) = faulted("kind = \"theodolite_silent\"\nafter_moves = 20\ninstrument = \"T1\"");
+    let (r, out, _dir, _tmp) =
+        faulted("kind = \"theodolite_silent\"\nafter_moves = 20\ninstrument = \"T1\"");
     let why = r["header"]["stop_reason"].as_str().unwrap();
     assert!(why.contains("theodolite T1"), "{why}\n{out}");
 }
 
 #[test]
 fn a_drive_fault_ends_in_error() {
-    let (r, out, _dir, _tmp) = faulted("kind = \"drive_fault\"\nafter_moves = 20\naxis = \"ins_azimuth\"");
+    let (r, out, _dir, _tmp) =
+        faulted("kind = \"drive_fault\"\nafter_moves = 20\naxis = \"ins_azimuth\"");
     let why = r["header"]["stop_reason"].as_str().unwrap();
     assert!(why.contains("axis ins_azimuth"), "{why}\n{out}");
 }
 
 #[test]
 fn heartbeat_loss_ends_in_error() {
-    let (r, out, _dir, _tmp) = faulted("kind = \"heartbeat_loss\"\nafter_moves = 20\naxis = \"star_pitch\"");
+    let (r, out, _dir, _tmp) =
+        faulted("kind = \"heartbeat_loss\"\nafter_moves = 20\naxis = \"star_pitch\"");
     let why = r["header"]["stop_reason"].as_str().unwrap();
-    assert!(why.to_lowercase().contains("heartbeat") || why.contains("star_pitch"), "{why}\n{out}");
+    assert!(
+        why.to_lowercase().contains("heartbeat") || why.contains("star_pitch"),
+        "{why}\n{out}"
+    );
 }

@@ -197,7 +197,7 @@ mod tests {
         let angles = uniform(12);
         let fit = fit_azimuth_tilt(
             &angles,
-            &vec![[0.0, 0.0]; 12],
+            &[[0.0, 0.0]; 12],
             None,
             AzimuthFitOptions::default(),
         )
@@ -219,7 +219,7 @@ mod tests {
         for (deg, sigma, cond) in [(90.0, 0.61, 4.0), (30.0, 1.77, 12.0)] {
             let fit = fit_azimuth_tilt(
                 &arc(deg),
-                &vec![[0.0, 0.0]; 12],
+                &[[0.0, 0.0]; 12],
                 None,
                 AzimuthFitOptions::default(),
             )
@@ -241,7 +241,7 @@ mod tests {
             n_harmonics: 4,
             ..Default::default()
         };
-        let err = fit_azimuth_tilt(&angles, &vec![[0.0, 0.0]; 6], None, opts).unwrap_err();
+        let err = fit_azimuth_tilt(&angles, &[[0.0, 0.0]; 6], None, opts).unwrap_err();
         assert!(matches!(
             err,
             FitError::Singular { .. } | FitError::TooFewObservations { .. }

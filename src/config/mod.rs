@@ -801,14 +801,26 @@ impl BenchConfig {
                 if let Some(f) = &s.fault {
                     match f.kind {
                         SimFaultKind::TheodoliteSilent
-                            if !f.instrument.as_ref().is_some_and(|i| self.theodolites.contains_key(i)) =>
+                            if !f
+                                .instrument
+                                .as_ref()
+                                .is_some_and(|i| self.theodolites.contains_key(i)) =>
                         {
-                            return err("sim.fault.instrument".into(), "name one of the configured theodolites".into());
+                            return err(
+                                "sim.fault.instrument".into(),
+                                "name one of the configured theodolites".into(),
+                            );
                         }
                         SimFaultKind::DriveFault | SimFaultKind::HeartbeatLoss
-                            if !matches!(f.axis.as_deref(), Some("ins_azimuth" | "star_azimuth" | "star_pitch")) =>
+                            if !matches!(
+                                f.axis.as_deref(),
+                                Some("ins_azimuth" | "star_azimuth" | "star_pitch")
+                            ) =>
                         {
-                            return err("sim.fault.axis".into(), "name an axis: ins_azimuth, star_azimuth or star_pitch".into());
+                            return err(
+                                "sim.fault.axis".into(),
+                                "name an axis: ins_azimuth, star_azimuth or star_pitch".into(),
+                            );
                         }
                         _ => {}
                     }

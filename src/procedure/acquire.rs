@@ -83,9 +83,13 @@ impl<'a, B: Bench> Acquisition<'a, B> {
 
     async fn shafts(&mut self, beta: f64, gamma: f64, theta: f64) -> Result<(), BenchError> {
         let want = [beta, gamma, theta];
-        for (k, shaft) in [ShaftId::InsAzimuth, ShaftId::StarAzimuth, ShaftId::StarPitch]
-            .into_iter()
-            .enumerate()
+        for (k, shaft) in [
+            ShaftId::InsAzimuth,
+            ShaftId::StarAzimuth,
+            ShaftId::StarPitch,
+        ]
+        .into_iter()
+        .enumerate()
         {
             if (self.shafts_deg[k] - want[k]).abs() > 1e-9 || self.measurements.is_empty() {
                 self.shafts_deg[k] = self.bench.move_shaft(shaft, want[k]).await?;
@@ -146,24 +150,56 @@ impl<'a, B: Bench> Acquisition<'a, B> {
         let mut last = None;
         for attempt in 1..=attempts {
             let f = self
-                .sight(Step::Alignment, Role::AlignF(attempt), StationId::S1, Target::TargetF, sets, 0)
+                .sight(
+                    Step::Alignment,
+                    Role::AlignF(attempt),
+                    StationId::S1,
+                    Target::TargetF,
+                    sets,
+                    0,
+                )
                 .await?
                 .reduced();
             let p = self
-                .sight(Step::Alignment, Role::AlignP(attempt), StationId::S1, Target::PPlusX, sets, 0)
+                .sight(
+                    Step::Alignment,
+                    Role::AlignP(attempt),
+                    StationId::S1,
+                    Target::PPlusX,
+                    sets,
+                    0,
+                )
                 .await?
                 .reduced();
             let x = self
-                .sight(Step::Alignment, Role::AlignC2x(attempt), StationId::S3, Target::C2PlusX, sets, 0)
+                .sight(
+                    Step::Alignment,
+                    Role::AlignC2x(attempt),
+                    StationId::S3,
+                    Target::C2PlusX,
+                    sets,
+                    0,
+                )
                 .await?
                 .reduced();
             let y = self
-                .sight(Step::Alignment, Role::AlignC2y(attempt), StationId::S4, Target::C2PlusY, sets, 0)
+                .sight(
+                    Step::Alignment,
+                    Role::AlignC2y(attempt),
+                    StationId::S4,
+                    Target::C2PlusY,
+                    sets,
+                    0,
+                )
                 .await?
                 .reduced();
             let heading = reduce::ins_heading(&p, &f, a_f);
             let (pitch, roll) = reduce::ins_level(&x, &y);
-            let est = InsAlignment { roll, pitch, heading };
+            let est = InsAlignment {
+                roll,
+                pitch,
+                heading,
+            };
             let lim = &self.cfg.limits;
             let within = rad_to_as(heading).abs() <= lim.ins_heading_as
                 && rad_to_as(pitch).abs() <= lim.ins_level_as
@@ -174,7 +210,11 @@ impl<'a, B: Bench> Acquisition<'a, B> {
                     rad_to_as(heading),
                     rad_to_as(pitch),
                     rad_to_as(roll),
-                    if within { "within tolerance" } else { "out of tolerance" }
+                    if within {
+                        "within tolerance"
+                    } else {
+                        "out of tolerance"
+                    }
                 )),
                 None,
             );
@@ -204,20 +244,40 @@ impl<'a, B: Bench> Acquisition<'a, B> {
             self.begin(s4, 8).await?;
         }
         self.shafts(0.0, 0.0, 0.0).await?;
-        self.sight(s4, Role::S1OnP, StationId::S1, Target::PPlusX, sets, 0).await?;
-        self.sight(s4, Role::S1OnS2, StationId::S1, Target::Mutual(StationId::S2), sets, 0)
+        self.sight(s4, Role::S1OnP, StationId::S1, Target::PPlusX, sets, 0)
             .await?;
-        self.sight(s4, Role::S2OnC1, StationId::S2, Target::C1PlusX, sets, 0).await?;
-        self.sight(s4, Role::S2OnS1, StationId::S2, Target::Mutual(StationId::S1), sets, 0)
+        self.sight(
+            s4,
+            Role::S1OnS2,
+            StationId::S1,
+            Target::Mutual(StationId::S2),
+            sets,
+            0,
+        )
+        .await?;
+        self.sight(s4, Role::S2OnC1, StationId::S2, Target::C1PlusX, sets, 0)
             .await?;
+        self.sight(
+            s4,
+            Role::S2OnS1,
+            StationId::S2,
+            Target::Mutual(StationId::S1),
+            sets,
+            0,
+        )
+        .await?;
         if !repeat {
             self.end(s4).await?;
             self.begin(s5, 4).await?;
         }
-        self.sight(s5, Role::ElevC2x, StationId::S3, Target::C2PlusX, sets, 0).await?;
-        self.sight(s5, Role::ElevC2y, StationId::S4, Target::C2PlusY, sets, 0).await?;
-        self.sight(s5, Role::ElevC1x, StationId::S2, Target::C1PlusX, sets, 0).await?;
-        self.sight(s5, Role::ElevC1y, StationId::S5, Target::C1PlusY, sets, 0).await?;
+        self.sight(s5, Role::ElevC2x, StationId::S3, Target::C2PlusX, sets, 0)
+            .await?;
+        self.sight(s5, Role::ElevC2y, StationId::S4, Target::C2PlusY, sets, 0)
+            .await?;
+        self.sight(s5, Role::ElevC1x, StationId::S2, Target::C1PlusX, sets, 0)
+            .await?;
+        self.sight(s5, Role::ElevC1y, StationId::S5, Target::C1PlusY, sets, 0)
+            .await?;
         self.end(s5).await
     }
 
@@ -230,10 +290,18 @@ impl<'a, B: Bench> Acquisition<'a, B> {
         };
         let plan = self.cfg.plan.azimuth_stations_deg();
         let held = held_out_azimuths_deg();
-        self.begin(step, (plan.len() + held.len() + 2) as u64).await?;
-        self.shafts(0.0, 0.0, 0.0).await?;
-        self.sight(step, Role::LiquidHorizon(0), station, Target::LiquidHorizon, 1, 0)
+        self.begin(step, (plan.len() + held.len() + 2) as u64)
             .await?;
+        self.shafts(0.0, 0.0, 0.0).await?;
+        self.sight(
+            step,
+            Role::LiquidHorizon(0),
+            station,
+            Target::LiquidHorizon,
+            1,
+            0,
+        )
+        .await?;
         let at = |a: f64| {
             let mut s = [0.0; 3];
             s[shaft] = a;
@@ -249,12 +317,26 @@ impl<'a, B: Bench> Acquisition<'a, B> {
         for (k, &a) in held.iter().enumerate() {
             let s = at(a);
             self.shafts(s[0], s[1], s[2]).await?;
-            self.sight(step, Role::HeldOut(k as u32), station, target, 1, n + k as u32)
-                .await?;
+            self.sight(
+                step,
+                Role::HeldOut(k as u32),
+                station,
+                target,
+                1,
+                n + k as u32,
+            )
+            .await?;
         }
         self.shafts(0.0, 0.0, 0.0).await?;
-        self.sight(step, Role::LiquidHorizon(1), station, Target::LiquidHorizon, 1, 0)
-            .await?;
+        self.sight(
+            step,
+            Role::LiquidHorizon(1),
+            station,
+            Target::LiquidHorizon,
+            1,
+            0,
+        )
+        .await?;
         self.end(step).await
     }
 
@@ -270,14 +352,28 @@ impl<'a, B: Bench> Acquisition<'a, B> {
         self.begin(step, (plan.len() + held.len()) as u64).await?;
         for (k, &t) in plan.iter().enumerate() {
             self.shafts(0.0, gamma, t).await?;
-            self.sight(step, Role::Sweep(k as u32), station, Target::C1PlusY, 1, k as u32)
-                .await?;
+            self.sight(
+                step,
+                Role::Sweep(k as u32),
+                station,
+                Target::C1PlusY,
+                1,
+                k as u32,
+            )
+            .await?;
         }
         let n = plan.len() as u32;
         for (k, &t) in held.iter().enumerate() {
             self.shafts(0.0, gamma, t).await?;
-            self.sight(step, Role::HeldOut(k as u32), station, Target::C1PlusY, 1, n + k as u32)
-                .await?;
+            self.sight(
+                step,
+                Role::HeldOut(k as u32),
+                station,
+                Target::C1PlusY,
+                1,
+                n + k as u32,
+            )
+            .await?;
         }
         self.shafts(0.0, 0.0, 0.0).await?;
         self.end(step).await
@@ -288,12 +384,33 @@ impl<'a, B: Bench> Acquisition<'a, B> {
         let sets = self.cfg.plan.sets;
         self.begin(Step::ReturnToZero, 3).await?;
         self.shafts(0.0, 0.0, 0.0).await?;
-        self.sight(Step::ReturnToZero, Role::S1OnP, StationId::S1, Target::PPlusX, sets, 0)
-            .await?;
-        self.sight(Step::ReturnToZero, Role::ElevC1x, StationId::S2, Target::C1PlusX, sets, 0)
-            .await?;
-        self.sight(Step::ReturnToZero, Role::ElevC1y, StationId::S5, Target::C1PlusY, sets, 0)
-            .await?;
+        self.sight(
+            Step::ReturnToZero,
+            Role::S1OnP,
+            StationId::S1,
+            Target::PPlusX,
+            sets,
+            0,
+        )
+        .await?;
+        self.sight(
+            Step::ReturnToZero,
+            Role::ElevC1x,
+            StationId::S2,
+            Target::C1PlusX,
+            sets,
+            0,
+        )
+        .await?;
+        self.sight(
+            Step::ReturnToZero,
+            Role::ElevC1y,
+            StationId::S5,
+            Target::C1PlusY,
+            sets,
+            0,
+        )
+        .await?;
         self.end(Step::ReturnToZero).await
     }
 

@@ -92,6 +92,8 @@ pub struct Evaluation {
     pub requirements: Vec<Requirement>,
     /// The verdict.
     pub verdict: Outcome,
+    /// The outlier rule used (robust sigmas).
+    pub outlier_sigmas: f64,
 }
 
 /// V4: the predicted transfer errors over the paper's sweep.
@@ -105,7 +107,12 @@ pub struct Prediction {
     pub uncompensated: crate::budget::Budget,
 }
 
-fn offsets_from(ms: &[Measurement], step_dh: Step, step_lev: Step, sigma_xy: f64) -> Option<(Offsets, f64)> {
+fn offsets_from(
+    ms: &[Measurement],
+    step_dh: Step,
+    step_lev: Step,
+    sigma_xy: f64,
+) -> Option<(Offsets, f64)> {
     let r = |s: Step, role: Role| ms.find(s, role).map(Measurement::reduced);
     let dh1 = reduce::delta_h(
         &r(step_dh, Role::S1OnP)?,
@@ -130,7 +137,10 @@ fn offsets_from(ms: &[Measurement], step_dh: Step, step_lev: Step, sigma_xy: f64
 /// `(σ of one set's Hz̄, σ of one set's Z̄)`, radians.
 fn pooled_set_sigma(ms: &[Measurement], steps: &[Step]) -> Option<(f64, f64)> {
     let (mut shz, mut sz, mut dof) = (0.0, 0.0, 0usize);
-    for m in ms.iter().filter(|m| steps.contains(&m.step) && m.pairs.len() > 1) {
+    for m in ms
+        .iter()
+        .filter(|m| steps.contains(&m.step) && m.pairs.len() > 1)
+    {
         let mean = m.reduced();
         for p in &m.pairs {
             let r = p.reduce();
@@ -195,9 +205,15 @@ fn sweep_of(ms: &[Measurement], step: Step, shaft: usize) -> Option<Sweep> {
         .map(map)
         .collect();
     Some(Sweep {
-        angles: sweep.iter().map(|m| m.shafts_deg[shaft].to_radians()).collect(),
+        angles: sweep
+            .iter()
+            .map(|m| m.shafts_deg[shaft].to_radians())
+            .collect(),
         readings: sweep.iter().map(|m| map(m)).collect(),
-        held_angles: held.iter().map(|m| m.shafts_deg[shaft].to_radians()).collect(),
+        held_angles: held
+            .iter()
+            .map(|m| m.shafts_deg[shaft].to_radians())
+            .collect(),
         held_index: held.iter().map(|m| f64::from(m.index)).collect(),
         held_readings: held.iter().map(|m| map(m)).collect(),
         lh,
@@ -260,8 +276,14 @@ pub fn evaluate(cfg: &BenchConfig, ms: &[Measurement], stopped: Option<Outcome>)
         ms.find(Step::LevelOffsets, role)
             .map(|m| m.reduced().normal_elevation())
     };
-    let ell_i = [elev(Role::ElevC2x).unwrap_or(0.0), elev(Role::ElevC2y).unwrap_or(0.0)];
-    let ell_g = [elev(Role::ElevC1x).unwrap_or(0.0), elev(Role::ElevC1y).unwrap_or(0.0)];
+    let ell_i = [
+        elev(Role::ElevC2x).unwrap_or(0.0),
+        elev(Role::ElevC2y).unwrap_or(0.0),
+    ];
+    let ell_g = [
+        elev(Role::ElevC1x).unwrap_or(0.0),
+        elev(Role::ElevC1y).unwrap_or(0.0),
+    ];
 
     let mut fit_step = |step: Step, shaft: usize| -> Option<(CircleFit, Sweep)> {
         let s = sweep_of(ms, step, shaft)?;
@@ -293,11 +315,10 @@ pub fn evaluate(cfg: &BenchConfig, ms: &[Measurement], stopped: Option<Outcome>)
             tie_as,
         }
     };
-    let ins_shaft = fit_step(Step::InsShaft, 0)
-        .map(|(f, s)| azimuth_result(f, s, psi_i, [0.0, 0.0], ell_i));
-    let star_shaft = fit_step(Step::StarShaft, 1).map(|(f, s)| {
-        azimuth_result(f, s, psi_i + dh_z, cfg.fixtures.mirror_m_as, ell_g)
-    });
+    let ins_shaft =
+        fit_step(Step::InsShaft, 0).map(|(f, s)| azimuth_result(f, s, psi_i, [0.0, 0.0], ell_i));
+    let star_shaft = fit_step(Step::StarShaft, 1)
+        .map(|(f, s)| azimuth_result(f, s, psi_i + dh_z, cfg.fixtures.mirror_m_as, ell_g));
     let pitch_result = |fit: CircleFit, s: Sweep| ShaftResult {
         held_out_norm: held_out_norm(&fit, &s),
         tilt: pitch_tilt(&fit, sigma_xy),
@@ -362,6 +383,7 @@ pub fn evaluate(cfg: &BenchConfig, ms: &[Measurement], stopped: Option<Outcome>)
         problems,
         requirements,
         verdict,
+        outlier_sigmas: cfg.plan.outlier_sigmas,
     }
 }
 
@@ -460,46 +482,153 @@ fn requirements(
         None => "not measured: the estimate could not be computed (see problems)",
     };
     let mut out = Vec::new();
-    let mut add = |r: Option<Requirement>, id: &str, name: &str, step: &str, limit: f64, unit: &str| {
-        out.push(r.unwrap_or_else(|| Requirement::not_measured(id, name, step, limit, unit, missing, why)));
-    };
+    let mut add =
+        |r: Option<Requirement>, id: &str, name: &str, step: &str, limit: f64, unit: &str| {
+            out.push(r.unwrap_or_else(|| {
+                Requirement::not_measured(id, name, step, limit, unit, missing, why)
+            }));
+        };
     let last = alignment.last();
     add(
-        last.map(|a| Requirement::measured("ins_heading_alignment", "INS azimuth alignment to the fore-aft reference", "1-3", a.heading_as, None, Comparison::AbsAtMost, lim.ins_heading_as, "arcsec")),
-        "ins_heading_alignment", "INS azimuth alignment to the fore-aft reference", "1-3", lim.ins_heading_as, "arcsec",
+        last.map(|a| {
+            Requirement::measured(
+                "ins_heading_alignment",
+                "INS azimuth alignment to the fore-aft reference",
+                "1-3",
+                a.heading_as,
+                None,
+                Comparison::AbsAtMost,
+                lim.ins_heading_as,
+                "arcsec",
+            )
+        }),
+        "ins_heading_alignment",
+        "INS azimuth alignment to the fore-aft reference",
+        "1-3",
+        lim.ins_heading_as,
+        "arcsec",
     );
     add(
-        last.map(|a| Requirement::measured("ins_level_alignment", "INS level alignment (max of |pitch|, |roll|)", "1-3", a.pitch_as.abs().max(a.roll_as.abs()), None, Comparison::AtMost, lim.ins_level_as, "arcsec")),
-        "ins_level_alignment", "INS level alignment (max of |pitch|, |roll|)", "1-3", lim.ins_level_as, "arcsec",
+        last.map(|a| {
+            Requirement::measured(
+                "ins_level_alignment",
+                "INS level alignment (max of |pitch|, |roll|)",
+                "1-3",
+                a.pitch_as.abs().max(a.roll_as.abs()),
+                None,
+                Comparison::AtMost,
+                lim.ins_level_as,
+                "arcsec",
+            )
+        }),
+        "ins_level_alignment",
+        "INS level alignment (max of |pitch|, |roll|)",
+        "1-3",
+        lim.ins_level_as,
+        "arcsec",
     );
     let [b, g, p, pr] = shafts;
     add(
-        b.as_ref().map(|s| Requirement::measured("ins_shaft_tilt", "INS azimuth-shaft tilt |t_beta|", "6", s.tilt.magnitude_as(), Some(s.tilt.sigma_as[0].max(s.tilt.sigma_as[1])), Comparison::AtMost, lim.eps_beta_max_as, "arcsec")),
-        "ins_shaft_tilt", "INS azimuth-shaft tilt |t_beta|", "6", lim.eps_beta_max_as, "arcsec",
+        b.as_ref().map(|s| {
+            Requirement::measured(
+                "ins_shaft_tilt",
+                "INS azimuth-shaft tilt |t_beta|",
+                "6",
+                s.tilt.magnitude_as(),
+                Some(s.tilt.sigma_as[0].max(s.tilt.sigma_as[1])),
+                Comparison::AtMost,
+                lim.eps_beta_max_as,
+                "arcsec",
+            )
+        }),
+        "ins_shaft_tilt",
+        "INS azimuth-shaft tilt |t_beta|",
+        "6",
+        lim.eps_beta_max_as,
+        "arcsec",
     );
     add(
-        g.as_ref().map(|s| Requirement::measured("star_azimuth_shaft_tilt", "star azimuth-shaft tilt |t_gamma|", "7", s.tilt.magnitude_as(), Some(s.tilt.sigma_as[0].max(s.tilt.sigma_as[1])), Comparison::AtMost, lim.eps_gamma_max_as, "arcsec")),
-        "star_azimuth_shaft_tilt", "star azimuth-shaft tilt |t_gamma|", "7", lim.eps_gamma_max_as, "arcsec",
+        g.as_ref().map(|s| {
+            Requirement::measured(
+                "star_azimuth_shaft_tilt",
+                "star azimuth-shaft tilt |t_gamma|",
+                "7",
+                s.tilt.magnitude_as(),
+                Some(s.tilt.sigma_as[0].max(s.tilt.sigma_as[1])),
+                Comparison::AtMost,
+                lim.eps_gamma_max_as,
+                "arcsec",
+            )
+        }),
+        "star_azimuth_shaft_tilt",
+        "star azimuth-shaft tilt |t_gamma|",
+        "7",
+        lim.eps_gamma_max_as,
+        "arcsec",
     );
     add(
-        eps_theta.map(|t| Requirement::measured("pitch_shaft_tilt", "pitch-shaft tilt |(kappa, i)|", "8", t.magnitude_as(), Some(t.sigma_as[0].max(t.sigma_as[1])), Comparison::AtMost, lim.eps_theta_max_as, "arcsec")),
-        "pitch_shaft_tilt", "pitch-shaft tilt |(kappa, i)|", "8", lim.eps_theta_max_as, "arcsec",
+        eps_theta.map(|t| {
+            Requirement::measured(
+                "pitch_shaft_tilt",
+                "pitch-shaft tilt |(kappa, i)|",
+                "8",
+                t.magnitude_as(),
+                Some(t.sigma_as[0].max(t.sigma_as[1])),
+                Comparison::AtMost,
+                lim.eps_theta_max_as,
+                "arcsec",
+            )
+        }),
+        "pitch_shaft_tilt",
+        "pitch-shaft tilt |(kappa, i)|",
+        "8",
+        lim.eps_theta_max_as,
+        "arcsec",
     );
     let fits: Vec<&ShaftResult> = [b, g, p, pr].into_iter().flatten().collect();
     let all_fits = fits.len() == if cfg.plan.pitch_reversal { 4 } else { 3 };
     add(
         all_fits.then(|| {
-            let s = fits.iter().flat_map(|f| f.tilt.sigma_as).fold(0f64, f64::max);
-            Requirement::measured("tilt_uncertainty", "largest 1-sigma of a shaft-tilt component", "6-8", s, None, Comparison::AtMost, lim.tilt_sigma_max_as, "arcsec")
+            let s = fits
+                .iter()
+                .flat_map(|f| f.tilt.sigma_as)
+                .fold(0f64, f64::max);
+            Requirement::measured(
+                "tilt_uncertainty",
+                "largest 1-sigma of a shaft-tilt component",
+                "6-8",
+                s,
+                None,
+                Comparison::AtMost,
+                lim.tilt_sigma_max_as,
+                "arcsec",
+            )
         }),
-        "tilt_uncertainty", "largest 1-sigma of a shaft-tilt component", "6-8", lim.tilt_sigma_max_as, "arcsec",
+        "tilt_uncertainty",
+        "largest 1-sigma of a shaft-tilt component",
+        "6-8",
+        lim.tilt_sigma_max_as,
+        "arcsec",
     );
     add(
         all_fits.then(|| {
             let r = fits.iter().map(|f| f.fit.rms_as).fold(0f64, f64::max);
-            Requirement::measured("sweep_fit_rms", "largest residual RMS of a sweep fit", "6-8", r, None, Comparison::AtMost, lim.fit_rms_max_as, "arcsec")
+            Requirement::measured(
+                "sweep_fit_rms",
+                "largest residual RMS of a sweep fit",
+                "6-8",
+                r,
+                None,
+                Comparison::AtMost,
+                lim.fit_rms_max_as,
+                "arcsec",
+            )
         }),
-        "sweep_fit_rms", "largest residual RMS of a sweep fit", "6-8", lim.fit_rms_max_as, "arcsec",
+        "sweep_fit_rms",
+        "largest residual RMS of a sweep fit",
+        "6-8",
+        lim.fit_rms_max_as,
+        "arcsec",
     );
     if cfg.plan.pitch_reversal {
         add(
@@ -511,16 +640,44 @@ fn requirements(
                                 / a.tilt.sigma_as[k].hypot(b.tilt.sigma_as[k])
                         })
                         .fold(0f64, f64::max);
-                    Some(Requirement::measured("pitch_reversal_agreement", "pitch tilt at gamma 0 and 180 deg agree (sigmas of the difference)", "8", z, None, Comparison::AtMost, 3.0, "sigma"))
+                    Some(Requirement::measured(
+                        "pitch_reversal_agreement",
+                        "pitch tilt at gamma 0 and 180 deg agree (sigmas of the difference)",
+                        "8",
+                        z,
+                        None,
+                        Comparison::AtMost,
+                        3.0,
+                        "sigma",
+                    ))
                 }
                 _ => None,
             },
-            "pitch_reversal_agreement", "pitch tilt at gamma 0 and 180 deg agree (sigmas of the difference)", "8", 3.0, "sigma",
+            "pitch_reversal_agreement",
+            "pitch tilt at gamma 0 and 180 deg agree (sigmas of the difference)",
+            "8",
+            3.0,
+            "sigma",
         );
     }
     add(
-        rtz.map(|v| Requirement::measured("return_to_zero", "return to zero: largest change of a normal's elevation", "9 V1", v, None, Comparison::AtMost, lim.return_to_zero_as, "arcsec")),
-        "return_to_zero", "return to zero: largest change of a normal's elevation", "9 V1", lim.return_to_zero_as, "arcsec",
+        rtz.map(|v| {
+            Requirement::measured(
+                "return_to_zero",
+                "return to zero: largest change of a normal's elevation",
+                "9 V1",
+                v,
+                None,
+                Comparison::AtMost,
+                lim.return_to_zero_as,
+                "arcsec",
+            )
+        }),
+        "return_to_zero",
+        "return to zero: largest change of a normal's elevation",
+        "9 V1",
+        lim.return_to_zero_as,
+        "arcsec",
     );
     add(
         match (offsets, repeat) {
@@ -529,11 +686,24 @@ fn requirements(
                     .abs()
                     .max((r.rho_y_as - a.rho_y_as).abs())
                     .max(((r.dh_z_deg - a.dh_z_deg) * 3600.0).abs());
-                Some(Requirement::measured("offsets_repeatability", "repeat of dH, rho_x, rho_y: largest change", "9 V2", d, None, Comparison::AtMost, lim.calib_repeat_as, "arcsec"))
+                Some(Requirement::measured(
+                    "offsets_repeatability",
+                    "repeat of dH, rho_x, rho_y: largest change",
+                    "9 V2",
+                    d,
+                    None,
+                    Comparison::AtMost,
+                    lim.calib_repeat_as,
+                    "arcsec",
+                ))
             }
             _ => None,
         },
-        "offsets_repeatability", "repeat of dH, rho_x, rho_y: largest change", "9 V2", lim.calib_repeat_as, "arcsec",
+        "offsets_repeatability",
+        "repeat of dH, rho_x, rho_y: largest change",
+        "9 V2",
+        lim.calib_repeat_as,
+        "arcsec",
     );
     // V3: every held-out residual within 3 sigma of its prediction, taken family-wise over the
     // whole set (the largest of N normal values exceeds 3 sigma far more often than one does).
@@ -544,10 +714,26 @@ fn requirements(
     );
     add(
         (all_fits && n_held > 0).then(|| {
-            let worst = fits.iter().flat_map(|f| f.held_out_norm.iter().copied()).fold(0f64, f64::max);
-            Requirement::measured("held_out_residuals", &held_name, "9 V3", worst, None, Comparison::AtMost, (held_limit * 100.0).round() / 100.0, "sigma")
+            let worst = fits
+                .iter()
+                .flat_map(|f| f.held_out_norm.iter().copied())
+                .fold(0f64, f64::max);
+            Requirement::measured(
+                "held_out_residuals",
+                &held_name,
+                "9 V3",
+                worst,
+                None,
+                Comparison::AtMost,
+                (held_limit * 100.0).round() / 100.0,
+                "sigma",
+            )
         }),
-        "held_out_residuals", &held_name, "9 V3", held_limit, "sigma",
+        "held_out_residuals",
+        &held_name,
+        "9 V3",
+        held_limit,
+        "sigma",
     );
     add(
         prediction.map(|p| Requirement::measured("predicted_heading_to_ins", "predicted heading error CNS -> INS after compensation (p99.73 of the worst over the sweep)", "9 V4", p.compensated.heading_to_ins.p99_73, None, Comparison::AtMost, lim.predicted_heading_as, "arcsec")),

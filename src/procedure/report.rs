@@ -60,10 +60,26 @@ pub struct Report<'a> {
 /// navigation software subtracts.
 pub fn compensation_toml(header: &RunHeader, e: &Evaluation) -> String {
     let mut s = String::new();
-    let _ = writeln!(s, "# Shaft compensation table for {} {}", header.unit_model, header.unit_serial);
-    let _ = writeln!(s, "# Run {} ({}), verdict {}.", header.run_id, header.finished_utc, e.verdict.as_str());
-    let _ = writeln!(s, "# Conventions of error-model.md §1: FRD frames, tilts t = (t1, t2) of the azimuth axes,");
-    let _ = writeln!(s, "# (kappa, i) of the pitch axis, offsets of eq. 16 with dH_z = -dH_(1). Arcseconds unless named.");
+    let _ = writeln!(
+        s,
+        "# Shaft compensation table for {} {}",
+        header.unit_model, header.unit_serial
+    );
+    let _ = writeln!(
+        s,
+        "# Run {} ({}), verdict {}.",
+        header.run_id,
+        header.finished_utc,
+        e.verdict.as_str()
+    );
+    let _ = writeln!(
+        s,
+        "# Conventions of error-model.md §1: FRD frames, tilts t = (t1, t2) of the azimuth axes,"
+    );
+    let _ = writeln!(
+        s,
+        "# (kappa, i) of the pitch axis, offsets of eq. 16 with dH_z = -dH_(1). Arcseconds unless named."
+    );
     let _ = writeln!(s);
     let _ = writeln!(s, "unit_serial = {:?}", header.unit_serial);
     let _ = writeln!(s, "run_id = {:?}", header.run_id);
@@ -90,7 +106,11 @@ pub fn compensation_toml(header: &RunHeader, e: &Evaluation) -> String {
 
 /// JUnit XML: one test case per requirement.
 pub fn junit_xml(header: &RunHeader, e: &Evaluation) -> String {
-    let failures = e.requirements.iter().filter(|r| r.outcome == Outcome::Fail).count();
+    let failures = e
+        .requirements
+        .iter()
+        .filter(|r| r.outcome == Outcome::Fail)
+        .count();
     let errors = e
         .requirements
         .iter()
@@ -120,13 +140,27 @@ pub fn junit_xml(header: &RunHeader, e: &Evaluation) -> String {
         match r.outcome {
             Outcome::Pass => {}
             Outcome::Fail => {
-                let _ = write!(s, "<failure message=\"{}\">{}</failure>", xml_escape(&r.detail), xml_escape(&r.name));
+                let _ = write!(
+                    s,
+                    "<failure message=\"{}\">{}</failure>",
+                    xml_escape(&r.detail),
+                    xml_escape(&r.name)
+                );
             }
             Outcome::Error | Outcome::Aborted => {
-                let _ = write!(s, "<error message=\"{}\">{}</error>", xml_escape(&r.detail), xml_escape(&r.name));
+                let _ = write!(
+                    s,
+                    "<error message=\"{}\">{}</error>",
+                    xml_escape(&r.detail),
+                    xml_escape(&r.name)
+                );
             }
         }
-        let _ = writeln!(s, "<system-out>{}</system-out></testcase>", xml_escape(&format!("{}: {}", r.name, r.detail)));
+        let _ = writeln!(
+            s,
+            "<system-out>{}</system-out></testcase>",
+            xml_escape(&format!("{}: {}", r.name, r.detail))
+        );
     }
     s.push_str("  </testsuite>\n</testsuites>\n");
     s
@@ -146,7 +180,9 @@ fn sweep_plots(title: &str, r: &ShaftResult, angle_label: &str, components: [&st
         let (lo, hi) = r
             .angles_deg
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &a| (l.min(a), h.max(a)));
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &a| {
+                (l.min(a), h.max(a))
+            });
         let model: Vec<(f64, f64)> = (0..=200)
             .map(|j| {
                 let a = lo + (hi - lo) * j as f64 / 200.0;
@@ -157,7 +193,10 @@ fn sweep_plots(title: &str, r: &ShaftResult, angle_label: &str, components: [&st
             title: format!("{title}: {} reading and fit", components[k]),
             x_label: angle_label.into(),
             y_label: format!("{} [arcsec]", components[k]),
-            series: vec![Series::markers("readings", readings), Series::line("fitted model", model)],
+            series: vec![
+                Series::markers("readings", readings),
+                Series::line("fitted model", model),
+            ],
             h_lines: vec![],
         };
         out.push_str(&p.to_svg());
@@ -168,7 +207,10 @@ fn sweep_plots(title: &str, r: &ShaftResult, angle_label: &str, components: [&st
             .map(|(&a, u)| (a, u[k]))
             .collect();
         let p = LinePlot {
-            title: format!("{title}: {} residuals (RMS {:.3}\")", components[k], r.fit.rms_as),
+            title: format!(
+                "{title}: {} residuals (RMS {:.3}\")",
+                components[k], r.fit.rms_as
+            ),
             x_label: angle_label.into(),
             y_label: "residual [arcsec]".into(),
             series: vec![Series::markers("residual", res)],
@@ -200,7 +242,11 @@ svg{{max-width:100%;height:auto}}</style></head><body>",
         xml_escape(&header.unit_serial),
         e.verdict.as_str()
     );
-    let _ = write!(s, "<div class=\"verdict\" id=\"verdict\">{}</div>", e.verdict.as_str());
+    let _ = write!(
+        s,
+        "<div class=\"verdict\" id=\"verdict\">{}</div>",
+        e.verdict.as_str()
+    );
     let _ = write!(
         s,
         "<h1>Shaft calibration of {} {}</h1><p>Run <b>{}</b> on {} ({} backend), operator {}. Started {}, finished {}. shaftcal {}; configuration {} (SHA-256 {}).</p>",
@@ -217,7 +263,12 @@ svg{{max-width:100%;height:auto}}</style></head><body>",
         xml_escape(&header.config_sha256)
     );
     if let Some(why) = &header.stop_reason {
-        let _ = write!(s, "<p class=\"{}\">The run stopped early: {}</p>", e.verdict.as_str(), xml_escape(why));
+        let _ = write!(
+            s,
+            "<p class=\"{}\">The run stopped early: {}</p>",
+            e.verdict.as_str(),
+            xml_escape(why)
+        );
     }
     for p in &e.problems {
         let _ = write!(s, "<p class=\"ERROR\">{}</p>", xml_escape(p));
@@ -243,55 +294,129 @@ svg{{max-width:100%;height:auto}}</style></head><body>",
             r.outcome.as_str()
         );
     }
-    s.push_str("</table><h2>Estimates</h2><table><tr><th>quantity</th><th>value</th><th>1σ</th></tr>");
+    s.push_str(
+        "</table><h2>Estimates</h2><table><tr><th>quantity</th><th>value</th><th>1σ</th></tr>",
+    );
     let mut row = |name: &str, v: String, sig: String| {
-        let _ = write!(s, "<tr><td>{}</td><td>{v}</td><td>{sig}</td></tr>", xml_escape(name));
+        let _ = write!(
+            s,
+            "<tr><td>{}</td><td>{v}</td><td>{sig}</td></tr>",
+            xml_escape(name)
+        );
     };
     if let Some(a) = e.alignment.last() {
         row(
-            &format!("INS alignment residual (attempt {} of {})", a.attempt, e.alignment.len()),
-            format!("roll {:+.2}\", pitch {:+.2}\", heading {:+.2}\"", a.roll_as, a.pitch_as, a.heading_as),
+            &format!(
+                "INS alignment residual (attempt {} of {})",
+                a.attempt,
+                e.alignment.len()
+            ),
+            format!(
+                "roll {:+.2}\", pitch {:+.2}\", heading {:+.2}\"",
+                a.roll_as, a.pitch_as, a.heading_as
+            ),
             "—".into(),
         );
     }
     if let Some(o) = &e.offsets {
         row("ΔH₍₁₎ (eq. 1)", format!("{:+.2}\"", o.dh1_as), "—".into());
-        row("ρx, ρy", format!("{:+.2}\", {:+.2}\"", o.rho_x_as, o.rho_y_as), "—".into());
+        row(
+            "ρx, ρy",
+            format!("{:+.2}\", {:+.2}\"", o.rho_x_as, o.rho_y_as),
+            "—".into(),
+        );
     }
-    for (name, r) in [("INS azimuth shaft t_β", &e.ins_shaft), ("star azimuth shaft t_γ", &e.star_shaft), ("pitch shaft (κ, i) at γ = 0", &e.pitch_shaft), ("pitch shaft (κ, i) at γ = 180°", &e.pitch_reversal)] {
+    for (name, r) in [
+        ("INS azimuth shaft t_β", &e.ins_shaft),
+        ("star azimuth shaft t_γ", &e.star_shaft),
+        ("pitch shaft (κ, i) at γ = 0", &e.pitch_shaft),
+        ("pitch shaft (κ, i) at γ = 180°", &e.pitch_reversal),
+    ] {
         if let Some(r) = r {
             row(
                 name,
-                format!("({:+.3}\", {:+.3}\")", r.tilt.value_as[0], r.tilt.value_as[1]),
-                format!("({:.3}\", {:.3}\"); fit RMS {:.3}\", cond {:.2}, {} used, {} rejected", r.tilt.sigma_as[0], r.tilt.sigma_as[1], r.fit.rms_as, r.fit.cond, r.fit.n_used, r.fit.rejected.len()),
+                format!(
+                    "({:+.3}\", {:+.3}\")",
+                    r.tilt.value_as[0], r.tilt.value_as[1]
+                ),
+                format!(
+                    "({:.3}\", {:.3}\"); fit RMS {:.3}\", cond {:.2}, {} used, {} rejected",
+                    r.tilt.sigma_as[0],
+                    r.tilt.sigma_as[1],
+                    r.fit.rms_as,
+                    r.fit.cond,
+                    r.fit.n_used,
+                    r.fit.rejected.len()
+                ),
             );
         }
     }
     if let Some(t) = &e.eps_theta {
-        row("pitch shaft (κ, i), combined", format!("({:+.3}\", {:+.3}\")", t.value_as[0], t.value_as[1]), format!("({:.3}\", {:.3}\")", t.sigma_as[0], t.sigma_as[1]));
+        row(
+            "pitch shaft (κ, i), combined",
+            format!("({:+.3}\", {:+.3}\")", t.value_as[0], t.value_as[1]),
+            format!("({:.3}\", {:.3}\")", t.sigma_as[0], t.sigma_as[1]),
+        );
     }
     s.push_str("</table>");
     let mut rejected = Vec::new();
-    for (name, r) in [("step 6", &e.ins_shaft), ("step 7", &e.star_shaft), ("step 8a", &e.pitch_shaft), ("step 8b", &e.pitch_reversal)] {
+    for (name, r) in [
+        ("step 6", &e.ins_shaft),
+        ("step 7", &e.star_shaft),
+        ("step 8a", &e.pitch_shaft),
+        ("step 8b", &e.pitch_reversal),
+    ] {
         if let Some(r) = r {
             for x in &r.fit.rejected {
-                rejected.push(format!("{name}: position {} rejected, residual ({:+.2}\", {:+.2}\") beyond {:.2}\"", x.index, x.residual_as[0], x.residual_as[1], x.threshold_as));
+                rejected.push(format!(
+                    "{name}: position {} rejected, residual ({:+.2}\", {:+.2}\") beyond {:.2}\"",
+                    x.index, x.residual_as[0], x.residual_as[1], x.threshold_as
+                ));
             }
         }
     }
-    let _ = write!(s, "<p>Outlier rule: a sweep position with a residual component beyond {} robust sigmas (1.4826 × MAD) is rejected and the fit repeated once. {}</p>", "the configured number of", if rejected.is_empty() { "No reading was rejected.".to_string() } else { xml_escape(&rejected.join("; ")) });
+    let _ = write!(
+        s,
+        "<p>Outlier rule: a sweep position with a residual component beyond {} robust sigmas (1.4826 × MAD) is rejected and the fit repeated once. {}</p>",
+        e.outlier_sigmas,
+        if rejected.is_empty() {
+            "No reading was rejected.".to_string()
+        } else {
+            xml_escape(&rejected.join("; "))
+        }
+    );
     s.push_str("<h2>Sweeps</h2>");
     if let Some(r) = &e.ins_shaft {
-        s.push_str(&sweep_plots("Step 6, INS azimuth shaft", r, "beta [deg]", ["u_x", "u_y"]));
+        s.push_str(&sweep_plots(
+            "Step 6, INS azimuth shaft",
+            r,
+            "beta [deg]",
+            ["u_x", "u_y"],
+        ));
     }
     if let Some(r) = &e.star_shaft {
-        s.push_str(&sweep_plots("Step 7, star azimuth shaft", r, "gamma [deg]", ["u_x", "u_y"]));
+        s.push_str(&sweep_plots(
+            "Step 7, star azimuth shaft",
+            r,
+            "gamma [deg]",
+            ["u_x", "u_y"],
+        ));
     }
     if let Some(r) = &e.pitch_shaft {
-        s.push_str(&sweep_plots("Step 8a, pitch shaft (gamma 0)", r, "theta [deg]", ["p_1 = -e", "p_2 = -dA"]));
+        s.push_str(&sweep_plots(
+            "Step 8a, pitch shaft (gamma 0)",
+            r,
+            "theta [deg]",
+            ["p_1 = -e", "p_2 = -dA"],
+        ));
     }
     if let Some(r) = &e.pitch_reversal {
-        s.push_str(&sweep_plots("Step 8b, pitch shaft (gamma 180 deg)", r, "theta [deg]", ["p_1 = -e", "p_2 = -dA"]));
+        s.push_str(&sweep_plots(
+            "Step 8b, pitch shaft (gamma 180 deg)",
+            r,
+            "theta [deg]",
+            ["p_1 = -e", "p_2 = -dA"],
+        ));
     }
     if let Some(p) = &e.prediction {
         s.push_str("<h2>Predicted transfer errors (V4)</h2>");
@@ -306,7 +431,13 @@ svg{{max-width:100%;height:auto}}</style></head><body>",
             p.compensated.level_to_star.p99_73
         );
         let u = &p.uncompensated;
-        let xy = |v: &[f64]| u.theta_deg.iter().copied().zip(v.iter().copied()).collect::<Vec<_>>();
+        let xy = |v: &[f64]| {
+            u.theta_deg
+                .iter()
+                .copied()
+                .zip(v.iter().copied())
+                .collect::<Vec<_>>()
+        };
         let plot = LinePlot {
             title: "Transfer errors of the unit as estimated, uncompensated".into(),
             x_label: "star-sensor pitch theta [deg]".into(),
@@ -316,8 +447,14 @@ svg{{max-width:100%;height:auto}}</style></head><body>",
                 .iter()
                 .flat_map(|c| {
                     [
-                        Series::line(format!("heading CNS->INS, schedule {}", c.schedule), xy(&c.heading_to_ins_as)),
-                        Series::line(format!("level INS->CNS, schedule {}", c.schedule), xy(&c.level_to_star_as)),
+                        Series::line(
+                            format!("heading CNS->INS, schedule {}", c.schedule),
+                            xy(&c.heading_to_ins_as),
+                        ),
+                        Series::line(
+                            format!("level INS->CNS, schedule {}", c.schedule),
+                            xy(&c.level_to_star_as),
+                        ),
                     ]
                 })
                 .collect(),
@@ -349,7 +486,10 @@ pub fn write_reports(
         written.push(p);
         Ok(())
     };
-    put("report.json", serde_json::to_string_pretty(&report).map_err(std::io::Error::other)?)?;
+    put(
+        "report.json",
+        serde_json::to_string_pretty(&report).map_err(std::io::Error::other)?,
+    )?;
     put("report.html", html(header, e))?;
     put("junit.xml", junit_xml(header, e))?;
     put("compensation.toml", compensation_toml(header, e))?;

@@ -156,13 +156,32 @@ mod tests {
 
     #[test]
     fn comparisons_and_verdicts() {
-        let ok = Requirement::measured("a", "A", "6", -2.0, Some(0.1), Comparison::AbsAtMost, 3.0, "arcsec");
-        let bad = Requirement::measured("b", "B", "6", 4.0, None, Comparison::AtMost, 3.0, "arcsec");
-        let nan = Requirement::measured("c", "C", "6", f64::NAN, None, Comparison::AtMost, 3.0, "arcsec");
+        let ok = Requirement::measured(
+            "a",
+            "A",
+            "6",
+            -2.0,
+            Some(0.1),
+            Comparison::AbsAtMost,
+            3.0,
+            "arcsec",
+        );
+        let bad =
+            Requirement::measured("b", "B", "6", 4.0, None, Comparison::AtMost, 3.0, "arcsec");
+        let nan = Requirement::measured(
+            "c",
+            "C",
+            "6",
+            f64::NAN,
+            None,
+            Comparison::AtMost,
+            3.0,
+            "arcsec",
+        );
         assert_eq!(ok.outcome, Outcome::Pass);
         assert_eq!(bad.outcome, Outcome::Fail);
         assert_eq!(nan.outcome, Outcome::Fail);
-        assert_eq!(verdict(&[ok.clone()], None), Outcome::Pass);
+        assert_eq!(verdict(std::slice::from_ref(&ok), None), Outcome::Pass);
         assert_eq!(verdict(&[ok.clone(), bad], None), Outcome::Fail);
         assert_eq!(verdict(&[ok], Some(Outcome::Aborted)), Outcome::Aborted);
         assert_eq!(verdict(&[], None), Outcome::Error);
@@ -174,14 +193,17 @@ mod tests {
 pub fn erfc(x: f64) -> f64 {
     let z = x.abs();
     let t = 1.0 / (1.0 + 0.5 * z);
-    let r = t * (-z * z - 1.265_512_23
-        + t * (1.000_023_68
-            + t * (0.374_091_96
-                + t * (0.096_784_18
-                    + t * (-0.186_288_06
-                        + t * (0.278_868_07
-                            + t * (-1.135_203_98 + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77)))))))))
-        .exp();
+    let r = t
+        * (-z * z - 1.265_512_23
+            + t * (1.000_023_68
+                + t * (0.374_091_96
+                    + t * (0.096_784_18
+                        + t * (-0.186_288_06
+                            + t * (0.278_868_07
+                                + t * (-1.135_203_98
+                                    + t * (1.488_515_87
+                                        + t * (-0.822_152_23 + t * 0.170_872_77)))))))))
+            .exp();
     if x >= 0.0 { r } else { 2.0 - r }
 }
 

@@ -114,9 +114,27 @@ pub fn start(cfg: &BenchConfig) -> std::io::Result<SimDevices> {
     let a = &cfg.axes;
     let bus = BusConfig {
         drives: vec![
-            drive(ShaftId::InsAzimuth, &a.ins_azimuth, "SimGimbal-INS-Azimuth", scale, 0x5100_0001),
-            drive(ShaftId::StarAzimuth, &a.star_azimuth, "SimGimbal-Star-Azimuth", scale, 0x5100_0002),
-            drive(ShaftId::StarPitch, &a.star_pitch, "SimGimbal-Star-Pitch", scale, 0x5100_0003),
+            drive(
+                ShaftId::InsAzimuth,
+                &a.ins_azimuth,
+                "SimGimbal-INS-Azimuth",
+                scale,
+                0x5100_0001,
+            ),
+            drive(
+                ShaftId::StarAzimuth,
+                &a.star_azimuth,
+                "SimGimbal-Star-Azimuth",
+                scale,
+                0x5100_0002,
+            ),
+            drive(
+                ShaftId::StarPitch,
+                &a.star_pitch,
+                "SimGimbal-Star-Pitch",
+                scale,
+                0x5100_0003,
+            ),
         ],
         tick_ms: 1.0,
     };
@@ -158,6 +176,10 @@ pub fn gimbal_config(cfg: &BenchConfig) -> crate::gimbal::GimbalConfig {
         ins_azimuth: gimbal_axis("ins_azimuth", &a.ins_azimuth),
         star_azimuth: gimbal_axis("star_azimuth", &a.star_azimuth),
         star_pitch: gimbal_axis("star_pitch", &a.star_pitch),
-        park_deg: [a.ins_azimuth.park_deg, a.star_azimuth.park_deg, a.star_pitch.park_deg],
+        park_deg: [
+            a.ins_azimuth.park_deg,
+            a.star_azimuth.park_deg,
+            a.star_pitch.park_deg,
+        ],
     }
 }

@@ -54,12 +54,13 @@ impl Bench for DirectSim {
                     reason: "target not in view".into(),
                 })?;
             let mut read = |face| -> Result<(f64, f64), BenchError> {
-                let (hz, v) =
-                    observe(&d, face, &e, e.residual_tilt).ok_or_else(|| BenchError::Theodolite {
+                let (hz, v) = observe(&d, face, &e, e.residual_tilt).ok_or_else(|| {
+                    BenchError::Theodolite {
                         instrument: name.clone(),
                         station: station.key(),
                         reason: "line of sight at the zenith".into(),
-                    })?;
+                    }
+                })?;
                 let sz = e.sigma / v.sin().abs().max(1e-3);
                 Ok((hz + self.world.gauss(sz), v + self.world.gauss(e.sigma)))
             };

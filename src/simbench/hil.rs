@@ -25,6 +25,12 @@ pub trait Motion {
     ) -> impl Future<Output = Result<f64, BenchError>>;
 }
 
+/// A question to the person at the bench; `Ok` when they confirm, `Err(Aborted)` to stop.
+pub type Prompt = Box<dyn FnMut(&str) -> Result<(), BenchError> + Send>;
+
+/// Where the bench sends what it records.
+pub type RecordSink = Box<dyn FnMut(BenchRecord) -> Result<(), BenchError> + Send>;
+
 /// Who sets the instruments up and adjusts the INS.
 pub enum Operator {
     /// The simulated operator: places the simulated instruments and adjusts the simulated INS.
@@ -35,7 +41,7 @@ pub enum Operator {
         instruments: BTreeMap<String, SimTheodolite>,
     },
     /// A person at the bench, asked on the console.
-    Console(Box<dyn FnMut(&str) -> Result<(), BenchError> + Send>),
+    Console(Prompt),
 }
 
 /// What the bench hands to the recorder as it goes.
@@ -69,7 +75,7 @@ pub struct HilBench<T, M> {
     stations: BTreeMap<String, String>,
     operator: Operator,
     motion: M,
-    record: Box<dyn FnMut(BenchRecord) -> Result<(), BenchError> + Send>,
+    record: RecordSink,
     measuring: std::time::Duration,
 }
 
@@ -84,7 +90,7 @@ where
         stations: BTreeMap<String, String>,
         operator: Operator,
         motion: M,
-        record: Box<dyn FnMut(BenchRecord) -> Result<(), BenchError> + Send>,
+        record: RecordSink,
     ) -> Self {
         HilBench {
             theodolites,
@@ -106,7 +112,13 @@ where
         &mut self.motion
     }
 
-    fn place(&mut self, name: &str, station: StationId, target: Target, set: u32) -> Result<(), BenchError> {
+    fn place(
+        &mut self,
+        name: &str,
+        station: StationId,
+        target: Target,
+        set: u32,
+    ) -> Result<(), BenchError> {
         match &mut self.operator {
             Operator::Simulated { world, instruments } => {
                 let mut w = world.lock().unwrap_or_else(PoisonError::into_inner);
@@ -133,7 +145,11 @@ where
                         target.describe()
                     )
                 } else {
-                    format!("Re-level {name} at {} and set it on {} again; press Enter.", station.key(), target.describe())
+                    format!(
+                        "Re-level {name} at {} and set it on {} again; press Enter.",
+                        station.key(),
+                        target.describe()
+                    )
                 };
                 (self.record)(BenchRecord::Operator(msg.clone()))?;
                 ask(&msg)
@@ -166,15 +182,15 @@ where
         target: Target,
         sets: u32,
     ) -> Result<Vec<FacePair>, BenchError> {
-        let name = self
-            .stations
-            .get(station.key())
-            .cloned()
-            .ok_or_else(|| BenchError::Theodolite {
-                instrument: String::new(),
-                station: station.key(),
-                reason: "no theodolite is assigned to this station".into(),
-            })?;
+        let name =
+            self.stations
+                .get(station.key())
+                .cloned()
+                .ok_or_else(|| BenchError::Theodolite {
+                    instrument: String::new(),
+                    station: station.key(),
+                    reason: "no theodolite is assigned to this station".into(),
+                })?;
         let mut pairs = Vec::new();
         for set in 0..sets.max(1) {
             self.place(&name, station, target, set)?;

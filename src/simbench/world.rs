@@ -104,7 +104,10 @@ impl World {
             e.circle_zero = self.rng.random_range(0.0..std::f64::consts::TAU);
         }
         if moved || relevel {
-            e.residual_tilt = [normal(&mut self.rng, residual), normal(&mut self.rng, residual)];
+            e.residual_tilt = [
+                normal(&mut self.rng, residual),
+                normal(&mut self.rng, residual),
+            ];
         }
         self.placed.insert(name.to_string(), station);
         e.clone()
