@@ -13,12 +13,18 @@ use shaftcal::record::{
 const FRAMES: u32 = 1500;
 
 fn frame(i: u32) -> CanFrame {
-    let dir = if i % 3 == 0 {
+    let dir = if i.is_multiple_of(3) {
         Direction::Tx
     } else {
         Direction::Rx
     };
-    CanFrame::data("can0", dir, 0x200 + (i % 16), false, &(i * 7919).to_le_bytes())
+    CanFrame::data(
+        "can0",
+        dir,
+        0x200 + (i % 16),
+        false,
+        &(i * 7919).to_le_bytes(),
+    )
 }
 
 /// A finished recording of several small chunks, with metadata and an attachment.
@@ -81,7 +87,7 @@ fn a_flipped_byte_anywhere_is_reported() {
     let mut missed = Vec::new();
     for (n, &offset) in offsets.iter().enumerate() {
         let mut bytes = clean.clone();
-        bytes[offset] ^= if n % 2 == 0 { 0x01 } else { 0xff };
+        bytes[offset] ^= if n.is_multiple_of(2) { 0x01 } else { 0xff };
         let path = write(dir.path(), "flipped.mcap", &bytes);
         let report = doctor(&path).unwrap();
         if report.is_healthy() {
@@ -129,7 +135,10 @@ fn a_damaged_chunk_is_refused_by_readers_and_skipped_by_recover() {
     assert!(!report.is_healthy());
     assert_eq!(report.damaged_chunks, 1, "{report}");
     assert!(report.errors().any(|d| d.kind == Kind::Crc), "{report}");
-    assert!(report.to_string().contains(&format!("byte {start}")), "{report}");
+    assert!(
+        report.to_string().contains(&format!("byte {start}")),
+        "{report}"
+    );
 
     // Not read back silently.
     assert!(matches!(

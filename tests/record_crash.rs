@@ -12,7 +12,9 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use shaftcal::record::messages::{CanFrame, Direction, EventKind, Outcome, ProcedureEvent, StepResult};
+use shaftcal::record::messages::{
+    CanFrame, Direction, EventKind, Outcome, ProcedureEvent, StepResult,
+};
 use shaftcal::record::{
     Kind, Recorder, RecorderOptions, doctor, info, part_path, read_typed, recover,
 };
@@ -175,7 +177,10 @@ fn sigkill_mid_run_loses_nothing_before_the_last_flush() {
     assert_eq!(status.signal(), Some(9), "{status:?}");
 
     let part = part_path(&path);
-    assert!(!path.exists(), "an unfinished run must not get its final name");
+    assert!(
+        !path.exists(),
+        "an unfinished run must not get its final name"
+    );
     let report = doctor(&part).unwrap();
     assert!(!report.is_healthy(), "{report}");
     assert!(!report.finished);

@@ -11,8 +11,8 @@ use std::process::Command;
 
 use serde_json::Value;
 use shaftcal::record::messages::{
-    AngleMeasurement, CanFrame, Direction, Face, LogLevel, LogLine, Outcome, ProcedureEvent,
-    EventKind,
+    AngleMeasurement, CanFrame, Direction, EventKind, Face, LogLevel, LogLine, Outcome,
+    ProcedureEvent,
 };
 use shaftcal::record::metadata::{RunResult, Station, UnitUnderTest};
 use shaftcal::record::{Backpressure, Recorder, RecorderOptions, recover};
@@ -201,7 +201,10 @@ fn python_mcap_reads_what_we_write_with_crcs_checked() {
     );
     for channel in read["channels"].as_object().unwrap().values() {
         assert_eq!(channel[2], "json");
-        assert!(read["schemas"].get(channel[1].to_string()).is_some(), "{channel}");
+        assert!(
+            read["schemas"].get(channel[1].to_string()).is_some(),
+            "{channel}"
+        );
     }
     assert_eq!(
         counts_by_topic(&read),

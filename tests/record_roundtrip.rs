@@ -9,12 +9,9 @@ use shaftcal::record::messages::{
     StepResult, TheodoliteExchange, Time,
 };
 use shaftcal::record::metadata::{
-    Configuration, FoxgloveDevice, Instrument, RunResult, Software, Station, UnitUnderTest,
-    to_map,
+    Configuration, FoxgloveDevice, Instrument, RunResult, Software, Station, UnitUnderTest, to_map,
 };
-use shaftcal::record::{
-    Recorder, RecorderOptions, Stamp, doctor, info, read_messages, read_typed,
-};
+use shaftcal::record::{Recorder, RecorderOptions, Stamp, doctor, info, read_messages, read_typed};
 
 fn exchange(i: u32) -> TheodoliteExchange {
     TheodoliteExchange {
@@ -22,17 +19,17 @@ fn exchange(i: u32) -> TheodoliteExchange {
         rpc: 2167,
         attempt: 1 + i % 2,
         request: format!("%R1Q,2167,{i}:1"),
-        reply: (i % 3 != 0).then(|| format!("%R1P,0,{i}:0,1.23,1.57")),
+        reply: (!i.is_multiple_of(3)).then(|| format!("%R1P,0,{i}:0,1.23,1.57")),
         discarded: vec![],
         sent_ms: f64::from(i) * 10.0,
-        received_ms: (i % 3 != 0).then(|| f64::from(i) * 10.0 + 31.5),
-        outcome: if i % 3 == 0 {
+        received_ms: (!i.is_multiple_of(3)).then(|| f64::from(i) * 10.0 + 31.5),
+        outcome: if i.is_multiple_of(3) {
             ExchangeOutcome::Timeout
         } else {
             ExchangeOutcome::Ok
         },
-        return_code: (i % 3 != 0).then_some(0),
-        error: (i % 3 == 0).then(|| "no reply in 3 s".into()),
+        return_code: (!i.is_multiple_of(3)).then_some(0),
+        error: i.is_multiple_of(3).then(|| "no reply in 3 s".into()),
     }
 }
 
@@ -41,7 +38,11 @@ fn angle(i: u32) -> AngleMeasurement {
         instrument: "TS60 #123456".into(),
         hz_deg: 10.0 + f64::from(i) * 0.001,
         v_deg: 90.0 - f64::from(i) * 1e-4,
-        face: if i % 2 == 0 { Face::I } else { Face::II },
+        face: if i.is_multiple_of(2) {
+            Face::I
+        } else {
+            Face::II
+        },
         accuracy_arcsec: Some(0.5),
         cross_incline_arcsec: Some(1.0 / 3.0),
         length_incline_arcsec: None,
@@ -49,7 +50,7 @@ fn angle(i: u32) -> AngleMeasurement {
 }
 
 fn frame(i: u32) -> CanFrame {
-    let dir = if i % 2 == 0 {
+    let dir = if i.is_multiple_of(2) {
         Direction::Tx
     } else {
         Direction::Rx
@@ -75,7 +76,7 @@ fn status(i: u32) -> AxisStatus {
         velocity_deg_s: Some(0.0),
         statusword: 0x1637,
         state: "operation_enabled".into(),
-        target_reached: i % 2 == 0,
+        target_reached: i.is_multiple_of(2),
         fault: false,
         warning: i == 3,
         internal_limit: false,
@@ -244,8 +245,12 @@ fn write_run(path: &std::path::Path) -> (shaftcal::record::Finished, Vec<u64>) {
             rec.flush();
         }
     }
-    rec.attach("report.json", "application/json", b"{\"outcome\":\"PASS\"}".to_vec())
-        .unwrap();
+    rec.attach(
+        "report.json",
+        "application/json",
+        b"{\"outcome\":\"PASS\"}".to_vec(),
+    )
+    .unwrap();
     let health = rec.health();
     assert!(health.is_ok(), "{health:?}");
     let done = rec
@@ -260,7 +265,10 @@ fn write_run(path: &std::path::Path) -> (shaftcal::record::Finished, Vec<u64>) {
 }
 
 /// Reads `topic` back as `T` and as raw JSON, checks the stamp and returns the payloads.
-fn read_back<T: Payload + serde::de::DeserializeOwned>(path: &std::path::Path, topic: &str) -> Vec<T> {
+fn read_back<T: Payload + serde::de::DeserializeOwned>(
+    path: &std::path::Path,
+    topic: &str,
+) -> Vec<T> {
     let raw = read_messages(path, topic).unwrap();
     let typed = read_typed::<T>(path, topic).unwrap();
     assert_eq!(raw.len(), typed.len());
@@ -274,7 +282,10 @@ fn read_back<T: Payload + serde::de::DeserializeOwned>(path: &std::path::Path, t
             .unwrap_or_else(|e| panic!("{topic}: stamp: {e}"));
         assert_eq!(stamp.as_nanos(), m.publish_time, "{topic}");
         if i > 0 {
-            assert!(m.log_time > raw[i - 1].log_time, "{topic}: log time must grow");
+            assert!(
+                m.log_time > raw[i - 1].log_time,
+                "{topic}: log time must grow"
+            );
         }
     }
     typed.into_iter().map(|m| m.payload).collect()
@@ -314,7 +325,10 @@ fn every_channel_round_trips_with_crcs_checked() {
         read_back::<AxisCommand>(&path, "/axis/az/command"),
         all(command)
     );
-    assert_eq!(read_back::<AxisStatus>(&path, "/axis/el/status"), all(status));
+    assert_eq!(
+        read_back::<AxisStatus>(&path, "/axis/el/status"),
+        all(status)
+    );
     assert_eq!(
         read_back::<ProcedureEvent>(&path, "/procedure/event"),
         all(event)
@@ -376,7 +390,14 @@ fn info_lists_channels_schemas_metadata_and_attachments() {
     let names: Vec<&str> = info.metadata.iter().map(|m| m.name.as_str()).collect();
     assert_eq!(
         names,
-        ["software", "dut", "station", "foxglove", "configuration", "result"]
+        [
+            "software",
+            "dut",
+            "station",
+            "foxglove",
+            "configuration",
+            "result"
+        ]
     );
     assert_eq!(info.metadata("dut"), Some(&to_map(&dut()).unwrap()));
     assert_eq!(info.metadata("station"), Some(&to_map(&station()).unwrap()));
@@ -431,7 +452,8 @@ fn the_crate_reader_agrees_with_crc_validation() {
         .with_validate_data_section_crc(true)
         .with_validate_summary_section_crc(true)
         .with_check_finishes_after_end_magic(true);
-    let reader = mcap::io::MessageReader::new_with_options(std::fs::File::open(&path).unwrap(), options);
+    let reader =
+        mcap::io::MessageReader::new_with_options(std::fs::File::open(&path).unwrap(), options);
     let mut per_topic: BTreeMap<String, u32> = BTreeMap::new();
     for m in reader {
         let m = m.unwrap();

@@ -178,10 +178,7 @@ impl Payload for TheodoliteExchange {
                 ("attempt", integer("attempt number, 1-based")),
                 ("request", string("request line as sent")),
                 ("reply", nullable(string("reply line as received"))),
-                (
-                    "discarded",
-                    array(string("a line received while waiting")),
-                ),
+                ("discarded", array(string("a line received while waiting"))),
                 ("sent_ms", number("send time, driver clock, ms")),
                 (
                     "received_ms",
@@ -331,10 +328,7 @@ impl Payload for CanFrame {
             "A classic CAN frame",
             &[
                 ("interface", string("CAN interface")),
-                (
-                    "direction",
-                    enumeration("received or sent", &["rx", "tx"]),
-                ),
+                ("direction", enumeration("received or sent", &["rx", "tx"])),
                 ("id", integer("identifier")),
                 ("extended", boolean("29-bit identifier")),
                 ("rtr", boolean("remote frame")),
@@ -571,18 +565,9 @@ impl Payload for Estimate {
                 ("estimator", string("estimator name")),
                 ("step", string("step that produced it")),
                 ("parameters", array(parameter)),
-                (
-                    "covariance",
-                    array(number("covariance entry, row-major")),
-                ),
-                (
-                    "residuals_arcsec",
-                    array(number("residual, arcseconds")),
-                ),
-                (
-                    "rms_residual_arcsec",
-                    number("RMS residual, arcseconds"),
-                ),
+                ("covariance", array(number("covariance entry, row-major"))),
+                ("residuals_arcsec", array(number("residual, arcseconds"))),
+                ("rms_residual_arcsec", number("RMS residual, arcseconds")),
                 ("observations", integer("observations used")),
             ],
         )
@@ -746,7 +731,10 @@ impl Payload for LogLine {
                 ("message", string("Log message")),
                 ("name", string("Process or node name")),
                 ("file", string("Filename")),
-                ("line", json!({"type": "integer", "minimum": 0, "description": "Line number in the file"})),
+                (
+                    "line",
+                    json!({"type": "integer", "minimum": 0, "description": "Line number in the file"}),
+                ),
             ],
         );
         schema["title"] = json!("foxglove.Log");
@@ -905,7 +893,13 @@ pub(crate) mod samples {
     }
 
     pub fn can() -> CanFrame {
-        CanFrame::data("can0", Direction::Tx, 0x601, false, &[0x40, 0x41, 0x60, 0, 0])
+        CanFrame::data(
+            "can0",
+            Direction::Tx,
+            0x601,
+            false,
+            &[0x40, 0x41, 0x60, 0, 0],
+        )
     }
 
     pub fn axis_command() -> AxisCommand {
@@ -1129,7 +1123,11 @@ mod tests {
         let schema = schema_of::<CanFrame>();
         let mut v = stamped(&can());
         v["surprise"] = json!(1);
-        assert!(validate(&schema, &v, "").unwrap_err().contains("undeclared"));
+        assert!(
+            validate(&schema, &v, "")
+                .unwrap_err()
+                .contains("undeclared")
+        );
         let mut v = stamped(&can());
         v["dlc"] = json!("five");
         assert!(validate(&schema, &v, "").is_err());

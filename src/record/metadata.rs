@@ -204,10 +204,7 @@ mod tests {
             project_id: Some("p".into()),
         })
         .unwrap();
-        assert_eq!(
-            map.keys().collect::<Vec<_>>(),
-            ["deviceName", "projectId"]
-        );
+        assert_eq!(map.keys().collect::<Vec<_>>(), ["deviceName", "projectId"]);
     }
 
     #[test]

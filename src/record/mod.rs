@@ -66,8 +66,8 @@ use metadata::{Configuration, MetadataRecord, RunResult, to_map};
 use writer::{Cmd, DurableFile, WriterThread};
 
 pub use tools::{
-    AttachmentInfo, ChannelInfo, Diagnostic, Info, Kind, MetadataInfo, RecordedMessage, RecoverReport,
-    Report, Severity, doctor, info, read_messages, read_typed, recover,
+    AttachmentInfo, ChannelInfo, Diagnostic, Info, Kind, MetadataInfo, RecordedMessage,
+    RecoverReport, Report, Severity, doctor, info, read_messages, read_typed, recover,
 };
 
 /// Errors of the recorder and the tools.
@@ -128,7 +128,9 @@ pub enum RecordError {
     #[error("too many channels or schemas for one MCAP file")]
     TooManyChannels,
     /// The file is damaged or unfinished where a clean one is required.
-    #[error("{path} is damaged: {first}{more} (see `shaftcal mcap doctor`, `shaftcal mcap recover`)")]
+    #[error(
+        "{path} is damaged: {first}{more} (see `shaftcal mcap doctor`, `shaftcal mcap recover`)"
+    )]
     Damaged {
         /// The file.
         path: PathBuf,

@@ -148,7 +148,11 @@ pub(crate) fn scan(buf: &[u8], visitor: &mut impl Visitor) -> End {
                 pos as u64,
                 format!(
                     "the file ends at byte {pos} without a footer: an unfinished recording{}",
-                    if summary.is_none() { " (no DataEnd either)" } else { "" }
+                    if summary.is_none() {
+                        " (no DataEnd either)"
+                    } else {
+                        ""
+                    }
                 ),
             ));
             return End {
@@ -205,10 +209,7 @@ pub(crate) fn scan(buf: &[u8], visitor: &mut impl Visitor) -> End {
                 visitor.problem(diag(
                     Kind::Structure,
                     pos as u64,
-                    format!(
-                        "the first record is {}, not a Header",
-                        opcode_name(opcode)
-                    ),
+                    format!("the first record is {}, not a Header", opcode_name(opcode)),
                 ));
             }
         }

@@ -121,7 +121,10 @@ fn a_write_error_surfaces_in_health_log_and_finish() {
     let path = dir.path().join("r.mcap");
     std::os::unix::fs::symlink(full, part_path(&path)).unwrap();
     // `create` refuses an existing `.part`; build the recorder on the symlink by hand.
-    let file = OpenOptions::new().write(true).open(part_path(&path)).unwrap();
+    let file = OpenOptions::new()
+        .write(true)
+        .open(part_path(&path))
+        .unwrap();
     let rec = Recorder::with_file(path.clone(), file, RecorderOptions::default()).unwrap();
     let line = LogLine::new(LogLevel::Info, "t", "x");
     // The writer first touches the disk when a chunk closes or its buffer fills, so the error
@@ -136,12 +139,18 @@ fn a_write_error_surfaces_in_health_log_and_finish() {
     );
     let health = rec.health();
     assert!(health.failure.is_some(), "{health:?}");
-    assert!(matches!(rec.log(&line), Err(RecordError::WriterFailed { .. })));
+    assert!(matches!(
+        rec.log(&line),
+        Err(RecordError::WriterFailed { .. })
+    ));
     assert!(matches!(
         rec.finish(&pass()),
         Err(RecordError::WriterFailed { .. })
     ));
-    assert!(!path.exists(), "a failed recording must not get its final name");
+    assert!(
+        !path.exists(),
+        "a failed recording must not get its final name"
+    );
 }
 
 #[test]

@@ -652,7 +652,11 @@ pub fn doctor(path: impl AsRef<Path>) -> Result<Report, RecordError> {
                 }
             };
             compare("messages", stats.message_count, cat.messages);
-            compare("chunks", u64::from(stats.chunk_count), cat.chunks.len() as u64);
+            compare(
+                "chunks",
+                u64::from(stats.chunk_count),
+                cat.chunks.len() as u64,
+            );
             compare(
                 "metadata records",
                 u64::from(stats.metadata_count),
@@ -707,8 +711,7 @@ pub fn doctor(path: impl AsRef<Path>) -> Result<Report, RecordError> {
                 ));
             }
         }
-    } else if cat.end.finished && cat.end.stopped_at.is_none() && !cat.summary_records.is_empty()
-    {
+    } else if cat.end.finished && cat.end.stopped_at.is_none() && !cat.summary_records.is_empty() {
         out.push(warn(
             Kind::Index,
             None,
@@ -926,8 +929,13 @@ impl Sink<'_> {
         if !self.ensure_schema(c.schema_id)? {
             return Ok(false);
         }
-        self.writer
-            .add_channel_with_id(id, c.schema_id, &c.topic, &c.message_encoding, &c.metadata)?;
+        self.writer.add_channel_with_id(
+            id,
+            c.schema_id,
+            &c.topic,
+            &c.message_encoding,
+            &c.metadata,
+        )?;
         self.channels.insert(id);
         Ok(true)
     }
@@ -944,9 +952,10 @@ impl Sink<'_> {
                 if self.ensure_channel(header.channel_id)? {
                     self.writer.write_to_known_channel(&header, &data)?;
                     self.messages += 1;
-                    self.last_time = Some(self.last_time.map_or(header.log_time, |t| {
-                        t.max(header.log_time)
-                    }));
+                    self.last_time = Some(
+                        self.last_time
+                            .map_or(header.log_time, |t| t.max(header.log_time)),
+                    );
                 } else {
                     self.orphans += 1;
                 }
@@ -996,9 +1005,7 @@ pub fn recover(
     let input = input.as_ref();
     let output = output.as_ref();
     let buf = read_file(input)?;
-    if output.exists()
-        && std::fs::canonicalize(output).ok() == std::fs::canonicalize(input).ok()
-    {
+    if output.exists() && std::fs::canonicalize(output).ok() == std::fs::canonicalize(input).ok() {
         return Err(RecordError::Create {
             path: output.to_owned(),
             source: std::io::Error::new(
@@ -1055,11 +1062,8 @@ pub fn recover(
     let damaged: Vec<&ChunkSeen> = catalog.chunks.iter().filter(|c| !c.ok).collect();
     let mut bytes_lost: u64 = damaged.iter().map(|c| c.length).sum();
     let mut lost_count_unknown = damaged.iter().any(|c| c.indexed.is_empty());
-    let mut messages_lost_known: u64 = damaged
-        .iter()
-        .flat_map(|c| c.indexed.values())
-        .sum::<u64>()
-        + sink.orphans;
+    let mut messages_lost_known: u64 =
+        damaged.iter().flat_map(|c| c.indexed.values()).sum::<u64>() + sink.orphans;
     if let Some(stopped) = catalog.end.stopped_at {
         let tail = buf.len() as u64 - stopped;
         bytes_lost += tail;
@@ -1183,12 +1187,11 @@ pub fn read_typed<T: DeserializeOwned>(
         .raw
         .into_iter()
         .map(|(header, data)| {
-            let payload =
-                serde_json::from_slice(&data).map_err(|source| RecordError::Decode {
-                    topic: topic.to_owned(),
-                    sequence: header.sequence,
-                    source,
-                })?;
+            let payload = serde_json::from_slice(&data).map_err(|source| RecordError::Decode {
+                topic: topic.to_owned(),
+                sequence: header.sequence,
+                source,
+            })?;
             Ok(RecordedMessage {
                 sequence: header.sequence,
                 log_time: header.log_time,

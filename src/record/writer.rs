@@ -11,9 +11,9 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{self, BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use mcap::records::{MessageHeader, Metadata};
@@ -81,7 +81,9 @@ impl DurableFile {
     }
 
     fn into_file(self) -> io::Result<File> {
-        self.inner.into_inner().map_err(io::IntoInnerError::into_error)
+        self.inner
+            .into_inner()
+            .map_err(io::IntoInnerError::into_error)
     }
 }
 
@@ -123,7 +125,8 @@ pub(crate) struct WriterThread {
 
 /// The writer's state: writing, or poisoned by the first error.
 enum State {
-    Writing(mcap::Writer<DurableFile>),
+    // Boxed: the writer is large, `Failed` is nothing.
+    Writing(Box<mcap::Writer<DurableFile>>),
     Failed,
 }
 
@@ -137,7 +140,7 @@ impl WriterThread {
             part_path,
             final_path,
         } = self;
-        let mut state = State::Writing(writer);
+        let mut state = State::Writing(Box::new(writer));
         let mut dirty = false;
         let mut last_flush = Instant::now();
         loop {
@@ -256,7 +259,7 @@ impl WriterThread {
                             .finish()
                             .map(drop)
                             .map_err(RecordError::from)
-                            .and_then(|()| sync_into_file(w).map(drop));
+                            .and_then(|()| sync_into_file(*w).map(drop));
                         if let Err(e) = closed {
                             shared.fail(&e);
                         }
@@ -328,7 +331,7 @@ fn finish(
         metadata: map,
     })?;
     let summary = w.finish()?;
-    let file = sync_into_file(w)?;
+    let file = sync_into_file(*w)?;
     let bytes = file.metadata().map_err(RecordError::Write)?.len();
     drop(file);
     std::fs::rename(part_path, final_path).map_err(RecordError::Write)?;
@@ -340,10 +343,7 @@ fn finish(
     }
     Ok(Finished {
         path: final_path.to_owned(),
-        messages: summary
-            .stats
-            .as_ref()
-            .map_or(messages, |s| s.message_count),
+        messages: summary.stats.as_ref().map_or(messages, |s| s.message_count),
         dropped,
         channels: summary.channels.len(),
         bytes,
