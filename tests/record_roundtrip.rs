@@ -431,6 +431,14 @@ fn info_lists_channels_schemas_metadata_and_attachments() {
             ("report.json", "application/json", 18),
         ]
     );
+    assert_eq!(
+        shaftcal::record::read_attachment(&path, "bench.toml").unwrap(),
+        Some(CONFIG.to_vec())
+    );
+    assert_eq!(
+        shaftcal::record::read_attachment(&path, "missing").unwrap(),
+        None
+    );
     let text = info.to_string();
     assert!(text.contains("/theodolite/angle"), "{text}");
 }

@@ -38,8 +38,26 @@
 //! # }
 //! ```
 //!
-//! The tools ([`info`], [`doctor`], [`recover`], [`read_messages`]) read any MCAP file, not only
-//! ours, and check every CRC.
+//! Default topics (a type can also go on other topics with [`Recorder::channel_on`]):
+//!
+//! | topic | payload | schema |
+//! | --- | --- | --- |
+//! | `/theodolite/exchange` | [`TheodoliteExchange`](messages::TheodoliteExchange) | `shaftcal.TheodoliteExchange` |
+//! | `/theodolite/angle` | [`AngleMeasurement`](messages::AngleMeasurement) | `shaftcal.AngleMeasurement` |
+//! | `/can/frames` | [`CanFrame`](messages::CanFrame) | `shaftcal.CanFrame` |
+//! | `/axis/<axis>/command` | [`AxisCommand`](messages::AxisCommand) ([`topic`](messages::AxisCommand::topic)) | `shaftcal.AxisCommand` |
+//! | `/axis/<axis>/status` | [`AxisStatus`](messages::AxisStatus) ([`topic`](messages::AxisStatus::topic)) | `shaftcal.AxisStatus` |
+//! | `/procedure/event` | [`ProcedureEvent`](messages::ProcedureEvent) | `shaftcal.ProcedureEvent` |
+//! | `/estimate` | [`Estimate`](messages::Estimate) | `shaftcal.Estimate` |
+//! | `/procedure/result` | [`StepResult`](messages::StepResult) | `shaftcal.StepResult` |
+//! | `/log` | [`LogLine`](messages::LogLine) | `foxglove.Log` |
+//!
+//! Metadata records, in the order a run writes them: `software` (by [`Recorder::create`]),
+//! `dut`, `station`, `foxglove`, `configuration` (+ the file as an attachment), and `result`
+//! (by [`Recorder::finish`], last).
+//!
+//! The tools ([`info`], [`doctor`], [`recover`], [`read_messages`], [`read_typed`],
+//! [`read_attachment`]) read any MCAP file, not only ours, and check every CRC.
 
 pub mod messages;
 pub mod metadata;
@@ -67,7 +85,8 @@ use writer::{Cmd, DurableFile, WriterThread};
 
 pub use tools::{
     AttachmentInfo, ChannelInfo, Diagnostic, Info, Kind, MetadataInfo, RecordedMessage,
-    RecoverReport, Report, Severity, doctor, info, read_messages, read_typed, recover,
+    RecoverReport, Report, Severity, doctor, info, read_attachment, read_messages, read_typed,
+    recover,
 };
 
 /// Errors of the recorder and the tools.

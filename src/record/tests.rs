@@ -173,3 +173,10 @@ fn dropping_without_finish_closes_the_part_file() {
         "{report}"
     );
 }
+
+#[test]
+fn handles_can_be_shared_across_threads() {
+    fn shareable<T: Send + Sync>() {}
+    shareable::<Recorder>();
+    shareable::<Channel<LogLine>>();
+}

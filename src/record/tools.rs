@@ -1201,3 +1201,31 @@ pub fn read_typed<T: DeserializeOwned>(
         })
         .collect()
 }
+
+struct AttachmentFinder<'n> {
+    name: &'n str,
+    found: Option<Vec<u8>>,
+}
+
+impl Visitor for AttachmentFinder<'_> {
+    fn record(&mut self, _: Loc, record: Record<'_>) {
+        if let Record::Attachment { header, data, .. } = record
+            && header.name == self.name
+        {
+            self.found = Some(data.into_owned());
+        }
+    }
+
+    // An intact attachment is found past damage elsewhere; `doctor` reports the damage.
+    fn problem(&mut self, _: Diagnostic) {}
+}
+
+/// The contents of the attachment `name` (the last one of that name), e.g. the configuration
+/// file. Its CRC is checked; `None` if there is no such attachment. Works on damaged files too
+/// (see [`doctor`] for their state).
+pub fn read_attachment(path: impl AsRef<Path>, name: &str) -> Result<Option<Vec<u8>>, RecordError> {
+    let buf = read_file(path.as_ref())?;
+    let mut finder = AttachmentFinder { name, found: None };
+    scan(&buf, &mut finder);
+    Ok(finder.found)
+}
