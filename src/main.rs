@@ -52,7 +52,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let out = out.unwrap_or_else(|| file.with_extension("recovered.mcap"));
             let report = shaftcal::record::recover(&file, &out)?;
             print!("{report}");
-            Ok(ExitCode::SUCCESS)
+            // As `mcap recover` does: 0 nothing lost, 3 something lost, 1 nothing recovered.
+            Ok(if report.messages_recovered == 0 {
+                ExitCode::from(1)
+            } else if report.is_lossless() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(3)
+            })
         }
         Command::Sweep(args) => runtime()?.block_on(shaftcal::tools::sweep(args)),
     }

@@ -30,7 +30,10 @@ fn sim_serve_names_its_devices_and_serves_until_stdin_closes() {
     let t1 = paths["theodolites"]["T1"].as_str().unwrap().to_string();
     let t2 = paths["theodolites"]["T2"].as_str().unwrap().to_string();
     let can = paths["can"]["slcan"].as_str().unwrap().to_string();
-    assert!(t1.starts_with("/dev/pts/") && can.starts_with("/dev/pts/"), "{line}");
+    assert!(
+        t1.starts_with("/dev/pts/") && can.starts_with("/dev/pts/"),
+        "{line}"
+    );
 
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
@@ -78,8 +81,15 @@ fn probe_reports_every_instrument_and_drive() {
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
-    let lines: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let lines: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
     assert_eq!(lines.len(), 5, "{text}");
     assert_eq!(lines[0]["info"]["name"], "TM30");
     let names: Vec<&str> = lines[2..]
@@ -88,7 +98,11 @@ fn probe_reports_every_instrument_and_drive() {
         .collect();
     assert_eq!(
         names,
-        ["SimGimbal-INS-Azimuth", "SimGimbal-Star-Azimuth", "SimGimbal-Star-Pitch"]
+        [
+            "SimGimbal-INS-Azimuth",
+            "SimGimbal-Star-Azimuth",
+            "SimGimbal-Star-Pitch"
+        ]
     );
     assert!(lines[2]["node"]["nmt_state"].is_string(), "{text}");
 }
@@ -97,15 +111,29 @@ fn probe_reports_every_instrument_and_drive() {
 fn bad_config_is_located_and_nothing_starts() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("bad.toml");
-    let text = std::fs::read_to_string(config()).unwrap().replacen("pitch_to_deg = 80.0", "pitch_to_deg = 88.0", 1);
+    let text = std::fs::read_to_string(config()).unwrap().replacen(
+        "pitch_to_deg = 80.0",
+        "pitch_to_deg = 88.0",
+        1,
+    );
     std::fs::write(&p, &text).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_shaftcal"))
-        .args(["run", p.to_str().unwrap(), "--quiet", "--out", dir.path().to_str().unwrap()])
+        .args([
+            "run",
+            p.to_str().unwrap(),
+            "--quiet",
+            "--out",
+            dir.path().to_str().unwrap(),
+        ])
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
-    let line = text.lines().position(|l| l.starts_with("pitch_to_deg")).unwrap() + 1;
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("pitch_to_deg"))
+        .unwrap()
+        + 1;
     assert!(err.contains(&format!("bad.toml:{line}:")), "{err}");
     assert!(err.contains("outside the star_pitch axis limits"), "{err}");
 }

@@ -88,9 +88,7 @@ fn reported_sigmas_match_the_scatter_over_seeds() {
             (*e.eps_theta.as_ref().unwrap(), truth.eps_theta_as),
         ];
         for (t, want) in est {
-            for k in 0..2 {
-                z.push((t.value_as[k] - want[k]) / t.sigma_as[k]);
-            }
+            z.extend((0..2).map(|k| (t.value_as[k] - want[k]) / t.sigma_as[k]));
         }
         let o = e.offsets.unwrap();
         z_off.push((o.rho_x_as - truth.calib[0]) / o.rho_x_sigma_as);

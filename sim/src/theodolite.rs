@@ -186,21 +186,7 @@ pub fn compensator_reading(setup_tilt: [f64; 2], circle_zero: f64, hz: f64) -> (
     (cross, length)
 }
 
-/// The direction of the axis of an azimuth shaft with tilt vector `t` = (t1, t2):
-/// `n = (sin e·t1/e, sin e·t2/e, cos e)`, `e = |t|`.
-pub fn azimuth_axis(t: [f64; 2]) -> Vector3<f64> {
-    let e = t[0].hypot(t[1]);
-    if e < 1e-300 {
-        return Vector3::z();
-    }
-    let k = e.sin() / e;
-    Vector3::new(k * t[0], k * t[1], e.cos())
-}
-
-/// The direction of the pitch axis with parameters (κ, i): `n = (sin κ, cos κ cos i, cos κ sin i)`.
-pub fn pitch_axis(kappa: f64, i: f64) -> Vector3<f64> {
-    Vector3::new(kappa.sin(), kappa.cos() * i.cos(), kappa.cos() * i.sin())
-}
+pub use crate::model::shaft::{azimuth_axis, pitch_axis};
 
 /// The true geometry of the bench that the theodolites see (bench-layout.md §1), radians.
 ///

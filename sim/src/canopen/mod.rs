@@ -391,6 +391,30 @@ mod tests {
         expect(link, 0x583).await.data
     }
 
+    /// [`write`], also returning the other frames that arrived before the response (an EMCY
+    /// can come before the SDO response that caused it).
+    async fn write_seen(
+        link: &mut DriveLink,
+        index: u16,
+        sub: u8,
+        v: &[u8],
+    ) -> ([u8; 8], Vec<CanFrame>) {
+        let mut b = [0u8; 8];
+        b[0] = 0x23 | ((4 - v.len() as u8) << 2);
+        b[1..3].copy_from_slice(&index.to_le_bytes());
+        b[3] = sub;
+        b[4..4 + v.len()].copy_from_slice(v);
+        link.to_drives.send(sdo(&b)).await.unwrap();
+        let mut seen = Vec::new();
+        loop {
+            let f = link.from_drives.recv().await.unwrap();
+            if f.id == 0x583 {
+                return (f.data, seen);
+            }
+            seen.push(f);
+        }
+    }
+
     async fn read(link: &mut DriveLink, index: u16, sub: u8) -> [u8; 8] {
         let mut b = [0x40, 0, 0, sub, 0, 0, 0, 0];
         b[1..3].copy_from_slice(&index.to_le_bytes());
@@ -484,8 +508,11 @@ mod tests {
         tokio::time::sleep(Duration::from_millis(50)).await;
         let r = read(&mut link, 0x6041, 0).await;
         assert_eq!(r[4] & 0x4F, 0x08, "fault");
-        write(&mut link, 0x6040, 0, &[0x80, 0]).await;
-        let e = expect(&mut link, 0x083).await;
+        let (_, seen) = write_seen(&mut link, 0x6040, 0, &[0x80, 0]).await;
+        let e = match seen.into_iter().find(|f| f.id == 0x083) {
+            Some(f) => f,
+            None => expect(&mut link, 0x083).await,
+        };
         assert_eq!(e.data(), &[0; 8]);
         // Silence: no heartbeat for a second.
         control.inject(N3, Fault::Silence(true)).await;
