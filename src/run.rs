@@ -234,12 +234,12 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
         revision: None,
         firmware: None,
     })?;
-    recorder.metadata(&record::metadata::Software {
-        name: "shaftcal".into(),
-        version: env!("CARGO_PKG_VERSION").into(),
-        git_revision: None,
-        mcap_library: "mcap (Rust)".into(),
+    recorder.metadata(&record::metadata::FoxgloveDevice {
+        device_name: format!("{} {}", cfg.unit.model, cfg.unit.serial),
+        device_id: Some(cfg.unit.serial.clone()),
+        project_id: Some(cfg.station.name.clone()),
     })?;
+    // The `software` record is written by the recorder itself at create.
     recorder.configuration(
         &record::metadata::Configuration {
             file_name: config_path

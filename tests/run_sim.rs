@@ -223,3 +223,90 @@ fn heartbeat_loss_ends_in_error() {
         "{why}\n{out}"
     );
 }
+
+#[test]
+fn out_of_spec_unit_fails_on_the_pitch_shaft_tilt() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = Path::new(env!("CARGO_MANIFEST_DIR")).join("bench-configs/out-of-spec.toml");
+    let (code, out, dir) = run(&cfg, tmp.path());
+    assert_eq!(code, 1, "{out}");
+    assert!(out.contains("VERDICT: FAIL"), "{out}");
+    let r = report(&dir);
+    let failed: Vec<&str> = r["evaluation"]["requirements"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|q| q["outcome"] == "FAIL")
+        .map(|q| q["id"].as_str().unwrap())
+        .collect();
+    assert_eq!(failed, ["pitch_shaft_tilt"], "{out}");
+    let junit = std::fs::read_to_string(dir.join("junit.xml")).unwrap();
+    assert_eq!(junit.matches("<failure").count(), 1);
+}
+
+#[test]
+fn ad_hoc_sweep_is_recorded() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("default.toml");
+    std::fs::write(&cfg, default_config()).unwrap();
+    let o = Command::new(bin())
+        .args([
+            "sweep",
+            cfg.to_str().unwrap(),
+            "--axis",
+            "star_pitch",
+            "--from",
+            "-80",
+            "--to",
+            "80",
+            "--step",
+            "40",
+            "--station",
+            "S5",
+            "--out",
+            tmp.path().to_str().unwrap(),
+        ])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(text.contains(": 5 positions"), "{text}");
+    let csv_path = text
+        .lines()
+        .find_map(|l| {
+            l.trim()
+                .strip_suffix("sweep.csv")
+                .map(|d| format!("{d}sweep.csv"))
+        })
+        .unwrap();
+    let csv = std::fs::read_to_string(&csv_path).unwrap();
+    assert_eq!(csv.lines().count(), 6, "{csv}");
+    // The reached positions are the commanded ones.
+    for (line, want) in csv.lines().skip(1).zip([-80.0, -40.0, 0.0, 40.0, 80.0]) {
+        let actual: f64 = line.split(',').nth(1).unwrap().parse().unwrap();
+        assert!((actual - want).abs() < 1e-3, "{line}");
+    }
+    // Refused before anything moves: outside the axis limits.
+    let o = Command::new(bin())
+        .args([
+            "sweep",
+            cfg.to_str().unwrap(),
+            "--axis",
+            "star_pitch",
+            "--from",
+            "-89",
+            "--to",
+            "0",
+            "--step",
+            "10",
+        ])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("outside the star_pitch limits"));
+}
