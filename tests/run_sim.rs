@@ -310,3 +310,75 @@ fn ad_hoc_sweep_is_recorded() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("outside the star_pitch limits"));
 }
+
+/// Over several seeds, every injected tilt and offset is recovered within three reported
+/// standard deviations, and the reported standard deviations agree with the scatter (within
+/// 30 %), end to end over the protocols. The runs go in parallel: they mostly wait on the
+/// emulated wire time.
+#[test]
+fn estimates_are_recovered_within_their_sigmas_over_seeds() {
+    let tmp = tempfile::tempdir().unwrap();
+    let seeds = [2u64, 3, 4, 5];
+    let handles: Vec<_> = seeds
+        .iter()
+        .map(|&seed| {
+            let cfg = tmp.path().join(format!("seed{seed}.toml"));
+            let text = default_config().replacen("\nseed = 1\n", &format!("\nseed = {seed}\n"), 1);
+            assert!(text.contains(&format!("\nseed = {seed}\n")));
+            std::fs::write(&cfg, text).unwrap();
+            let out = tmp.path().join(format!("out{seed}"));
+            std::thread::spawn(move || run(&cfg, &out))
+        })
+        .collect();
+    let truth = shaftcal::config::BenchConfig::from_toml(&default_config(), "default.toml")
+        .unwrap()
+        .sim
+        .unwrap()
+        .truth;
+    let mut z = Vec::new();
+    for (seed, h) in seeds.iter().zip(handles) {
+        let (code, out, dir) = h.join().unwrap();
+        assert_eq!(code, 0, "seed {seed}: {out}");
+        let e = &report(&dir)["evaluation"];
+        let f = |v: &serde_json::Value| v.as_f64().unwrap();
+        let mut push = |what: &str, est: f64, sigma: f64, truth: f64| {
+            let zk = (est - truth) / sigma;
+            assert!(
+                zk.abs() < 3.0,
+                "seed {seed} {what}: {est} ± {sigma} vs {truth}"
+            );
+            z.push(zk);
+        };
+        for (key, truth) in [
+            ("ins_shaft", truth.eps_beta_as),
+            ("star_shaft", truth.eps_gamma_as),
+        ] {
+            let t = &e[key]["tilt"];
+            for k in 0..2 {
+                push(key, f(&t["value_as"][k]), f(&t["sigma_as"][k]), truth[k]);
+            }
+        }
+        for (k, truth) in truth.eps_theta_as.into_iter().enumerate() {
+            push(
+                "eps_theta",
+                f(&e["eps_theta"]["value_as"][k]),
+                f(&e["eps_theta"]["sigma_as"][k]),
+                truth,
+            );
+        }
+        let o = &e["offsets"];
+        push("rho_x", f(&o["rho_x_as"]), f(&o["rho_x_sigma_as"]), 35.0);
+        push("rho_y", f(&o["rho_y_as"]), f(&o["rho_y_sigma_as"]), -20.0);
+        push(
+            "dH_z",
+            f(&o["dh_z_deg"]) * 3600.0,
+            f(&o["dh_sigma_as"]),
+            0.6 * 3600.0,
+        );
+    }
+    let rms = (z.iter().map(|v| v * v).sum::<f64>() / z.len() as f64).sqrt();
+    assert!(
+        (0.7..=1.3).contains(&rms),
+        "RMS of the normalised errors {rms}: {z:?}"
+    );
+}
