@@ -6,7 +6,7 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex, PoisonError};
+use std::sync::{Mutex, PoisonError};
 use std::time::{Duration, Instant, SystemTime};
 
 use sha2::{Digest, Sha256};
@@ -174,19 +174,17 @@ impl Motion for GimbalMotion {
 
 impl GimbalMotion {
     /// Teardown: quick stop anything moving, park, disable. Returns what went wrong, if anything.
-    pub async fn teardown(&mut self, park: bool) -> Vec<String> {
+    pub async fn teardown(&mut self) -> Vec<String> {
         let mut problems = Vec::new();
         if let Some(g) = self.gimbal.as_mut() {
             g.quick_stop_all().await;
-            if park {
-                for a in AxisId::ALL {
-                    if let Err(e) = g.axis_mut(a).enable().await {
-                        problems.push(format!("re-enable {a:?} to park: {e}"));
-                    }
+            for a in AxisId::ALL {
+                if let Err(e) = g.axis_mut(a).enable().await {
+                    problems.push(format!("re-enable {a:?} to park: {e}"));
                 }
-                if let Err(e) = g.park().await {
-                    problems.push(format!("park: {e}"));
-                }
+            }
+            if let Err(e) = g.park().await {
+                problems.push(format!("park: {e}"));
             }
             for a in AxisId::ALL {
                 if let Err(e) = g.axis_mut(a).disable().await {
@@ -326,7 +324,7 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
         }
     }
     // Teardown, always: quick stop, park, disable (also after an error or Ctrl-C).
-    let teardown_problems = session.teardown(true).await;
+    let teardown_problems = session.teardown().await;
     if let Ok(ev) = recorder.channel::<record::messages::ProcedureEvent>() {
         let _ = ev.log(&record::messages::ProcedureEvent {
             kind: record::messages::EventKind::StepEnd,
@@ -608,7 +606,7 @@ pub async fn ad_hoc_sweep(args: &crate::cli::SweepArgs) -> Result<String, RunErr
     } else {
         outcome = Err(session.error.clone().unwrap_or_default());
     }
-    let problems = session.teardown(true).await;
+    let problems = session.teardown().await;
     session.stop_devices();
     std::fs::write(dir.join("sweep.csv"), &csv).map_err(|source| RunError::Io {
         path: dir.clone(),
@@ -977,9 +975,7 @@ impl Session {
             .iter()
             .map(|(k, i)| (k.clone(), format!("{k} {} #{}", i.name, i.serial)))
             .collect();
-        let health = Arc::new(Mutex::new(()));
         let record = Box::new(move |r: BenchRecord| -> Result<(), BenchError> {
-            let _g = health.lock().unwrap_or_else(PoisonError::into_inner);
             let res = match r {
                 BenchRecord::Exchanges {
                     instrument,
@@ -1055,10 +1051,10 @@ impl Session {
         })
     }
 
-    async fn teardown(&mut self, park: bool) -> Vec<String> {
+    async fn teardown(&mut self) -> Vec<String> {
         let mut problems = Vec::new();
         if let Some(b) = self.bench.as_mut() {
-            problems = b.motion_mut().teardown(park).await;
+            problems = b.motion_mut().teardown().await;
         }
         problems
     }
