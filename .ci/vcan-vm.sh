@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run a command inside a throw-away qemu VM with a stock Debian kernel in which SocketCAN works
-# and vcan0 is up. This machine's kernel has no CAN (see shared/reference/socketcan-in-a-vm.md):
+# and vcan0 is up. This machine's kernel has no CAN (see docs/protocols/socketcan-in-a-vm.md):
 # the VM boots Debian's packaged kernel under qemu (KVM where usable, TCG otherwise), mounts the
 # host's / read-only over 9p, shares the current directory read-write, chroots into the host
 # and runs the command. The exit status of the command is the script's; 125 means the VM failed.
