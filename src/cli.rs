@@ -123,7 +123,7 @@ pub struct SweepArgs {
 #[allow(clippy::large_enum_variant)]
 #[derive(Debug, Subcommand)]
 pub enum ModelCommand {
-    /// Evaluate a JSON batch of model cases (model-eval.md); FILE or standard input.
+    /// Evaluate a JSON batch of model cases (docs/method/model-eval.md); FILE or standard input.
     Eval {
         /// The JSON document; `-` or absent reads standard input.
         file: Option<PathBuf>,

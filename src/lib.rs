@@ -3,7 +3,7 @@
 //! Hardware-in-the-loop test-bench driver for calibrating the shafts of a semi-platform INS/CNS
 //! unit. See `README.md` for the operator's view and `docs/architecture.md` for the layout.
 //!
-//! * [`calibration`]: the shaft-tilt estimators of error-model.md §8.
+//! * [`calibration`]: the shaft-tilt estimators of docs/method/error-model.md §8.
 //! * [`model_eval`]: the JSON batch interface of the model (`shaftcal model eval`).
 //! * [`budget`]: the error budget of the paper's section 5 and its Monte Carlo extension.
 //! * [`plot`]: dependency-free SVG line plots and histograms for reports.

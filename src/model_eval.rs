@@ -1,4 +1,4 @@
-//! `shaftcal model eval`: the model's JSON batch interface (model-eval.md).
+//! `shaftcal model eval`: the model's JSON batch interface (docs/method/model-eval.md).
 //!
 //! One document in, one document out; each case is evaluated on its own, so a malformed case gets
 //! an error naming the field while the others are still evaluated.

@@ -1,6 +1,6 @@
 //! SocketCAN: the master and a pitch sweep against the simulated drives on `vcan0`.
 //!
-//! Needs a kernel with CAN and a `vcan0` interface (socketcan-in-a-vm.md). Where the kernel has
+//! Needs a kernel with CAN and a `vcan0` interface (docs/protocols/socketcan-in-a-vm.md). Where the kernel has
 //! none, `open` fails with ENODEV/EAFNOSUPPORT and the test says so and returns; set
 //! `SHAFTCAL_REQUIRE_VCAN=1` (as the VM run does) to make that a failure instead.
 

@@ -3,7 +3,7 @@
 //!
 //! Contract between the simulated drives (writers) and the simulated instruments (readers):
 //! angles are the *true* mechanical shaft angles in radians, in the conventions of
-//! error-model.md §1 (azimuth positive clockwise seen from above, pitch positive boresight up).
+//! docs/method/error-model.md §1 (azimuth positive clockwise seen from above, pitch positive boresight up).
 
 use std::sync::{Arc, Mutex, PoisonError};
 

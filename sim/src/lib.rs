@@ -2,7 +2,7 @@
 //!
 //! The physics of the calibration bench and its simulated devices.
 //!
-//! * [`model`]: the corrected shaft error model of `error-model.md` (shafts as exact rotations
+//! * [`model`]: the corrected shaft error model of `docs/method/error-model.md` (shafts as exact rotations
 //!   about tilted axes, mount residuals, the transfer chain of eq. 17 corrected, the transfer
 //!   errors in both directions, eq. 1 and the level offsets).
 //! * [`bench`]: the bench truth the simulated devices share.

@@ -1,7 +1,7 @@
 //! Pseudo-terminal pairs for the simulated serial instruments.
 //!
 //! The simulator holds the master side; a client opens [`Pty::path`] (the slave) as it would a
-//! real serial port. The slave is put in raw mode (no echo, no CR/LF translation, geocom.md §7
+//! real serial port. The slave is put in raw mode (no echo, no CR/LF translation, docs/protocols/geocom.md §7
 //! item 10) and one slave descriptor is kept open for the life of the pair, so that the master
 //! does not see a hang-up between clients.
 

@@ -1,6 +1,6 @@
 //! An emulated SLCAN (Lawicel) USB-CAN adapter: the simulator plays the adapter *and* the bus.
 //!
-//! The host side speaks SLCAN over any byte stream (canopen.md §5): `Sn` bit rate, `O` open,
+//! The host side speaks SLCAN over any byte stream (docs/protocols/canopen.md §5): `Sn` bit rate, `O` open,
 //! `L` listen-only, `C` close, `t/T/r/R` transmit, `V`/`v`/`N` version and serial, `F` status
 //! flags, `Zn` timestamps. Each line ends in CR (BEL also accepted); the adapter answers CR to
 //! a valid command and BEL to an invalid one, like CANable firmware, unless

@@ -1,7 +1,7 @@
 //! The optics of a simulated theodolite on the bench: what the instrument reads for a line of
-//! sight, and which line of sight each sighting of bench-layout.md §2.3 produces.
+//! sight, and which line of sight each sighting of docs/method/bench-layout.md §2.3 produces.
 //!
-//! * [`InstrumentErrors`] and [`observe`]: the exact observation chain of bench-layout.md §2.2
+//! * [`InstrumentErrors`] and [`observe`]: the exact observation chain of docs/method/bench-layout.md §2.2
 //!   (circle zero, residual standing-axis tilt, alidade, tilted trunnion, collimation, vertical
 //!   index), with the sign change between the faces of §2.1. [`observe_first_order`] is the
 //!   first-order form of §2.1, kept as the reference the exact chain is tested against.
@@ -11,7 +11,7 @@
 //!   needs a [`Sighting`], so the full bench can plug in its own closure later.
 //!
 //! Conventions: L has x fore-aft (bow), y starboard, z down; DCMs are passive
-//! (error-model.md §1); angles are radians. Hz reads clockwise in [0, 2π), V is the zenith angle,
+//! (docs/method/error-model.md §1); angles are radians. Hz reads clockwise in [0, 2π), V is the zenith angle,
 //! face I for V < π.
 
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
@@ -51,7 +51,7 @@ impl Face {
     }
 }
 
-/// The instrument's own errors (bench-layout.md §2.1), radians unless stated.
+/// The instrument's own errors (docs/method/bench-layout.md §2.1), radians unless stated.
 ///
 /// `residual_tilt` is the standing-axis tilt **w** left after compensation (it applies while the
 /// compensator is on); `setup_tilt` is the tilt of the set-up itself, which the compensator reads
@@ -110,7 +110,7 @@ pub fn ideal_angles(d: &Vector3<f64>, circle_zero: f64) -> (f64, f64) {
 }
 
 /// The exact reading (Hz, V) of the line of sight `d` (unit vector in L, from the instrument
-/// outward) in `face`, with standing-axis tilt `w` (in L), by the chain of bench-layout.md §2.2.
+/// outward) in `face`, with standing-axis tilt `w` (in L), by the chain of docs/method/bench-layout.md §2.2.
 ///
 /// Returns `None` where the chain has no solution (a sight within about `|a| + |c|` of the
 /// zenith or nadir).
@@ -148,7 +148,7 @@ pub fn observe(
     Some((hz.rem_euclid(TAU), v.rem_euclid(TAU)))
 }
 
-/// The first-order observation equations of bench-layout.md §2.1 (the reference for tests and
+/// The first-order observation equations of docs/method/bench-layout.md §2.1 (the reference for tests and
 /// for reductions): they agree with [`observe`] to < 0.005″ for errors ≤ 20″ and |90° − Z| ≤ 35°.
 pub fn observe_first_order(
     d: &Vector3<f64>,
@@ -188,7 +188,7 @@ pub fn compensator_reading(setup_tilt: [f64; 2], circle_zero: f64, hz: f64) -> (
 
 pub use crate::model::shaft::{azimuth_axis, pitch_axis};
 
-/// The true geometry of the bench that the theodolites see (bench-layout.md §1), radians.
+/// The true geometry of the bench that the theodolites see (docs/method/bench-layout.md §1), radians.
 ///
 /// All defaults are zero: a perfect bench.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -214,7 +214,7 @@ pub struct BenchTruth {
     pub mu_m: [f64; 2],
 }
 
-/// A mirror face of the bench (bench-layout.md §1.2).
+/// A mirror face of the bench (docs/method/bench-layout.md §1.2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Mirror {
@@ -286,7 +286,7 @@ impl BenchTruth {
 }
 
 /// A pentaprism that turns a horizontal beam at azimuth `azimuth` down onto a face-up mirror
-/// (bench-layout.md §2.3): `R_p = Q R_act(d0 × z, 90° + δ_p) Qᵀ`, `Q = exp([q_p×])` (active).
+/// (docs/method/bench-layout.md §2.3): `R_p = Q R_act(d0 × z, 90° + δ_p) Qᵀ`, `Q = exp([q_p×])` (active).
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
 pub struct Pentaprism {
@@ -368,7 +368,7 @@ impl Sighting {
     }
 }
 
-/// A serializable description of a [`Sighting`] for configuration files (bench-layout.md §2.3).
+/// A serializable description of a [`Sighting`] for configuration files (docs/method/bench-layout.md §2.3).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum SightingSpec {

@@ -7,7 +7,7 @@ use shaftcal_sim::model::sweep::{PitchGrid, Schedule};
 use crate::config::span::line_col;
 
 /// Everything `shaftcal model budget` computes from. Defaults are the paper's section 5
-/// (error-model.md §7.1).
+/// (docs/method/error-model.md §7.1).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct BudgetConfig {

@@ -1,5 +1,5 @@
 //! The error budget of the paper's section 5, reproduced with the corrected model
-//! (error-model.md §7), and its Monte Carlo extension.
+//! (docs/method/error-model.md §7), and its Monte Carlo extension.
 //!
 //! [`compute`] evaluates the curves of Figs. 5, 6 and 7 and checks the paper's claim
 //! ("about 6" of residual gives at most 10" of heading error") against them; [`monte_carlo`]

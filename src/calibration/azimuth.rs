@@ -1,4 +1,4 @@
-//! Azimuth shaft: a fixed autocollimator on a mirror on the moving part (error-model.md §8.1).
+//! Azimuth shaft: a fixed autocollimator on a mirror on the moving part (docs/method/error-model.md §8.1).
 //!
 //! `u_k = c + R2(a_k) r [+ R2(−a_k) r′] + Σ_{j≥2} (A_j cos j a_k + B_j sin j a_k) [+ d t_k] + ν_k`,
 //! linear in the parameters; `c = z0 + t` (axis tilt plus instrument zero), `r = μ − t`; the
@@ -193,7 +193,7 @@ mod tests {
 
     #[test]
     fn uniform_circle_is_perfectly_conditioned() {
-        // error-model.md §8.1: N uniform positions give AᵀA = N I, cond 1, σ = 1/√N.
+        // docs/method/error-model.md §8.1: N uniform positions give AᵀA = N I, cond 1, σ = 1/√N.
         let angles = uniform(12);
         let fit = fit_azimuth_tilt(
             &angles,

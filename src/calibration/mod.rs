@@ -1,4 +1,4 @@
-//! Calibration estimators (error-model.md §8, bench-layout.md §3): the shaft-tilt fits the
+//! Calibration estimators (docs/method/error-model.md §8, docs/method/bench-layout.md §3): the shaft-tilt fits the
 //! calibration procedure runs on the recorded readings.
 
 pub mod azimuth;

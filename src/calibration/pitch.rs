@@ -1,5 +1,5 @@
 //! Pitch shaft: a level theodolite reads the azimuth of the boresight normal while θ is swept
-//! (error-model.md §8.2).
+//! (docs/method/error-model.md §8.2).
 //!
 //! `A_f(θ_k) = A0′ + f (κ sec θ_k + i tan θ_k) [+ v tan θ_k] + ν_k`, with face `f = +1`
 //! (γ = 0, pitch θ) or `f = −1` (γ = 180°, pitch 180° − θ, the same pointing). One face gives

@@ -3,7 +3,7 @@
 //! * [`mem`]: an in-memory bus for tests (no echo of a sender's own frames, like SocketCAN).
 //! * [`slcan`]: SLCAN (Lawicel ASCII) over any `AsyncRead + AsyncWrite` byte stream (USB-CAN
 //!   adapters on a serial port, a pseudo-terminal, a TCP stream). It never waits for
-//!   acknowledgements, because peers such as python-can never send them (canopen.md §5.3).
+//!   acknowledgements, because peers such as python-can never send them (docs/protocols/canopen.md §5.3).
 //! * [`socketcan`]: Linux SocketCAN through the `socketcan` 4.0 crate (tokio).
 //! * [`sim`]: the simulated drives of `shaftcal-sim` on any of these transports.
 //!
@@ -197,7 +197,7 @@ pub trait CanTx: Send + 'static {
 }
 
 /// The receiving half of a CAN transport. Exactly one task should own it and dispatch by COB-ID
-/// (concurrent readers on one SocketCAN socket each get a disjoint subset of frames, canopen.md §3.4).
+/// (concurrent readers on one SocketCAN socket each get a disjoint subset of frames, docs/protocols/canopen.md §3.4).
 pub trait CanRx: Send + 'static {
     /// The next received frame. Non-fatal errors ([`BusError::is_fatal`] false) may be skipped.
     ///

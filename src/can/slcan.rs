@@ -1,6 +1,6 @@
 //! SLCAN (Lawicel serial-line CAN ASCII) host over any byte stream.
 //!
-//! Line formats (canopen.md §5.1–5.2), each line terminated by CR (0x0D) or BEL (0x07):
+//! Line formats (docs/protocols/canopen.md §5.1–5.2), each line terminated by CR (0x0D) or BEL (0x07):
 //!
 //! ```text
 //! tiiiL dd..      11-bit data frame, 3 hex digits id, DLC '0'..'8', 2 hex digits per byte
@@ -273,7 +273,7 @@ pub struct SlcanBus<S> {
 
 impl<S: AsyncRead + AsyncWrite + Send + 'static> SlcanBus<S> {
     /// Configure and open the channel: writes `C`, `S<n>`, `O` (each CR-terminated) and does
-    /// not wait for any acknowledgement (canopen.md §5.2, `slc_open`).
+    /// not wait for any acknowledgement (docs/protocols/canopen.md §5.2, `slc_open`).
     pub async fn open(mut stream: S, bitrate: Bitrate) -> Result<Self, BusError>
     where
         S: Unpin,
@@ -378,7 +378,7 @@ pub struct SlcanRx<S> {
 }
 
 fn map_io(e: std::io::Error) -> BusError {
-    // EIO: the last slave fd of a pseudo-terminal closed (canopen.md §5.4).
+    // EIO: the last slave fd of a pseudo-terminal closed (docs/protocols/canopen.md §5.4).
     if e.raw_os_error() == Some(5) || e.kind() == std::io::ErrorKind::BrokenPipe {
         BusError::Closed
     } else {

@@ -1,6 +1,6 @@
 //! Linux SocketCAN through the `socketcan` 4.0 crate (tokio).
 //!
-//! Error frames are enabled (`ERR_MASK_ALL`, canopen.md §3.2: they are off by default) and
+//! Error frames are enabled (`ERR_MASK_ALL`, docs/protocols/canopen.md §3.2: they are off by default) and
 //! turned into [`BusError::BusOff`] / [`BusError::Controller`]. Every wait is bounded: the
 //! async API has no timeout of its own (§3.4). A full transmit queue reports ENOBUFS instead
 //! of blocking (§3.5); we back off and retry until the transmit timeout.

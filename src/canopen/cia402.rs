@@ -1,5 +1,5 @@
 //! CiA 402 drive profile: object indices, statusword decoding, controlword commands
-//! (canopen.md §2).
+//! (docs/protocols/canopen.md §2).
 
 /// Object dictionary indices used by this crate (§2.1).
 pub mod obj {

@@ -1,4 +1,4 @@
-//! Emergency messages (CiA 301 §7.2.7, canopen.md §1.5).
+//! Emergency messages (CiA 301 §7.2.7, docs/protocols/canopen.md §1.5).
 //!
 //! COB-ID 0x080 + node, 8 bytes: `[code lo, code hi, error register (0x1001), 5 bytes
 //! manufacturer specific]`. Code 0x0000 means "error reset / no error".

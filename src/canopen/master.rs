@@ -621,7 +621,7 @@ impl Master {
         addr: Address,
     ) -> Result<[u8; N], SdoError> {
         let v = self.upload(node, addr).await?;
-        // Some devices send 4 bytes for 8/16-bit objects (canopen.md §1.3): decode by type.
+        // Some devices send 4 bytes for 8/16-bit objects (docs/protocols/canopen.md §1.3): decode by type.
         if v.len() < N {
             return Err(SdoError::Size {
                 node,

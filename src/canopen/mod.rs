@@ -42,7 +42,7 @@ impl std::fmt::Display for NodeId {
     }
 }
 
-/// COB-IDs of the predefined connection set (canopen.md §1.1, CANopenNode `CO_CAN_ID_*`).
+/// COB-IDs of the predefined connection set (docs/protocols/canopen.md §1.1, CANopenNode `CO_CAN_ID_*`).
 pub mod cob {
     use super::NodeId;
 

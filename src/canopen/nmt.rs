@@ -1,4 +1,4 @@
-//! NMT commands, NMT states and the heartbeat consumer (CiA 301, canopen.md §1.2).
+//! NMT commands, NMT states and the heartbeat consumer (CiA 301, docs/protocols/canopen.md §1.2).
 //!
 //! NMT command frame: COB-ID 0x000, DLC 2, `[command, node]`, node 0 = all nodes.
 //! Heartbeat frame: COB-ID 0x700 + node, DLC 1, `[state]`; boot-up is the same with `0x00`.

@@ -1,4 +1,4 @@
-//! PDO mapping and consumption (CiA 301 §7.2.2, canopen.md §1.4).
+//! PDO mapping and consumption (CiA 301 §7.2.2, docs/protocols/canopen.md §1.4).
 //!
 //! TPDO communication parameters live at 0x1800 + n − 1 (sub1 COB-ID, bit 31 = PDO not valid,
 //! bit 30 = RTR not allowed; sub2 transmission type; sub3 inhibit time in 100 µs; sub5 event

@@ -2,7 +2,7 @@
 //! sans-IO client transfer (expedited and segmented, upload and download).
 //!
 //! All SDO frames are 8 bytes. Byte 0 is the command specifier (bits 7..5), bytes 1–2 the
-//! index (little endian), byte 3 the subindex, bytes 4–7 data (canopen.md §1.3):
+//! index (little endian), byte 3 the subindex, bytes 4–7 data (docs/protocols/canopen.md §1.3):
 //!
 //! ```text
 //! initiate download req   001 x nn e s   index sub  data (e=1) | size (e=0,s=1)
@@ -485,7 +485,7 @@ enum Phase {
 }
 
 /// One client-side SDO transfer (sans-IO). Serialise transfers per server: only one may be
-/// in flight for a node at a time (canopen.md §1.3 pitfalls).
+/// in flight for a node at a time (docs/protocols/canopen.md §1.3 pitfalls).
 #[derive(Debug, Clone)]
 pub struct Transfer {
     addr: Address,
@@ -704,7 +704,7 @@ mod tests {
         }
     }
 
-    /// The verified transcript of canopen.md §1.3, byte for byte.
+    /// The verified transcript of docs/protocols/canopen.md §1.3, byte for byte.
     #[test]
     fn transcript_upload_device_type() {
         let (mut t, req) = Transfer::upload(Address::new(0x1000, 0));

@@ -39,7 +39,7 @@ pub struct BenchConfig {
     pub output_dir: PathBuf,
     /// The theodolites by name (e.g. `T1`).
     pub theodolites: BTreeMap<String, TheodoliteConfig>,
-    /// Which theodolite stands at which station of bench-layout.md §1.3 (`S1` … `S7`, `S5r`).
+    /// Which theodolite stands at which station of docs/method/bench-layout.md §1.3 (`S1` … `S7`, `S5r`).
     pub stations: BTreeMap<String, String>,
     /// The CAN link.
     pub can: CanConfig,
@@ -243,7 +243,7 @@ fn default_dwell() -> u64 {
     300
 }
 
-/// Sweep plans (bench-layout.md §3).
+/// Sweep plans (docs/method/bench-layout.md §3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Plan {
@@ -327,7 +327,7 @@ impl Default for Limits {
     }
 }
 
-/// Known constants of the bench fixtures, arcsec (bench-layout.md §1.2, §3 step 7).
+/// Known constants of the bench fixtures, arcsec (docs/method/bench-layout.md §1.2, §3 step 7).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Fixtures {
@@ -415,7 +415,7 @@ impl Default for SimConfig {
     }
 }
 
-/// The truth of the simulated bench, arcsec unless named otherwise (bench-layout.md §1).
+/// The truth of the simulated bench, arcsec unless named otherwise (docs/method/bench-layout.md §1).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SimTruth {

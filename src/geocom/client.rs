@@ -31,7 +31,7 @@ use super::request::{
 pub struct ClientOptions {
     /// Timeout of one attempt of an ordinary RPC.
     pub timeout: Duration,
-    /// Timeout of one attempt of a motorized RPC (the AUT timeout is 7…60 s, geocom.md §3).
+    /// Timeout of one attempt of a motorized RPC (the AUT timeout is 7…60 s, docs/protocols/geocom.md §3).
     pub motion_timeout: Duration,
     /// Extra attempts after a timeout or a corrupt reply (idempotent RPCs only).
     pub retries: u32,
@@ -126,7 +126,7 @@ pub struct Exchange {
     pub outcome: Outcome,
 }
 
-/// A warning that came with valid data (geocom.md §5.2).
+/// A warning that came with valid data (docs/protocols/geocom.md §5.2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub struct Warning {
     /// RPC number.
@@ -200,7 +200,7 @@ fn wrap_pi(a: f64) -> f64 {
     if r > PI { r - TAU } else { r }
 }
 
-/// A face I / face II pair at one pointing, and its reduction (bench-layout.md §2.1).
+/// A face I / face II pair at one pointing, and its reduction (docs/method/bench-layout.md §2.1).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct TwoFace {
     /// The face I reading.
@@ -479,7 +479,7 @@ impl<T: AsyncRead + AsyncWrite + Unpin> Client<T> {
                 }
             };
             // A communication error with TrId 0 answers a request whose header the instrument
-            // could not read (geocom.md §6): it is ours.
+            // could not read (docs/protocols/geocom.md §6): it is ours.
             let unreadable_request = reply.rc_com != grc::OK && reply.trid.unwrap_or(0) == 0;
             if reply.trid != Some(i32::from(trid)) && !unreadable_request {
                 tracing::debug!(raw = %line.raw, expected = trid, "GeoCOM: discarded reply of another transaction");

@@ -4,7 +4,7 @@
 //! skippable line is an *item* (`ReplyLine` with an `Err` frame), never a stream error, so
 //! the client can log it and keep reading. The buffer is bounded: bytes without a terminator
 //! beyond `max_line` are dropped, keeping a possible `%R1P` start, so line noise cannot grow
-//! memory and a reply preceded by noise is still found (as JGeoCOM does, geocom.md §7 item 6).
+//! memory and a reply preceded by noise is still found (as JGeoCOM does, docs/protocols/geocom.md §7 item 6).
 
 use bytes::{Buf, BufMut, BytesMut};
 use tokio_util::codec::{Decoder, Encoder};
@@ -41,7 +41,7 @@ pub struct ClientCodec {
 
 impl ClientCodec {
     /// A codec with a line bound of `max_line` bytes; with `leading_lf`, every request starts
-    /// with an LF that clears the instrument's receive buffer (geocom.md §2.2).
+    /// with an LF that clears the instrument's receive buffer (docs/protocols/geocom.md §2.2).
     pub fn new(max_line: usize, leading_lf: bool) -> Self {
         Self {
             max_line: max_line.max(16),

@@ -1,6 +1,6 @@
-//! Named RPC numbers and return codes (geocom.md §3, §5).
+//! Named RPC numbers and return codes (docs/protocols/geocom.md §3, §5).
 
-/// RPC numbers of the subset the driver uses (geocom.md §3).
+/// RPC numbers of the subset the driver uses (docs/protocols/geocom.md §3).
 pub mod rpc {
     /// `COM_NullProc`: a no-op, for connection checks.
     pub const COM_NULL_PROC: u16 = 0;
@@ -80,7 +80,7 @@ pub mod rpc {
     }
 }
 
-/// GeoCOM return codes (`GRC_*`, geocom.md §5).
+/// GeoCOM return codes (`GRC_*`, docs/protocols/geocom.md §5).
 pub mod grc {
     /// Success.
     pub const OK: u16 = 0;
@@ -163,7 +163,7 @@ pub mod grc {
     /// No checksum in the ASCII protocol available.
     pub const COM_NO_CHECKSUM: u16 = 3110;
 
-    /// Warnings that still carry valid data (geocom.md §5.2: parse the values, report the
+    /// Warnings that still carry valid data (docs/protocols/geocom.md §5.2: parse the values, report the
     /// warning).
     pub fn is_warning_with_data(code: u16) -> bool {
         matches!(

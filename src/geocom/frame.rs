@@ -1,4 +1,4 @@
-//! GeoCOM ASCII frames (geocom.md §2), pure functions on strings and bytes.
+//! GeoCOM ASCII frames (docs/protocols/geocom.md §2), pure functions on strings and bytes.
 //!
 //! ```text
 //! request: [<LF>]%R1Q,<RPC>[,<TrId>[,<CRC>]]:[<P0>][,<P1>,...]<CR><LF>

@@ -1,4 +1,4 @@
-//! Leica GeoCOM over RS-232: the driver for the bench theodolites (`geocom.md`).
+//! Leica GeoCOM over RS-232: the driver for the bench theodolites (`docs/protocols/geocom.md`).
 //!
 //! Layers, from the wire up:
 //! * [`frame`]: pure request encoding, reply parsing, typed values, CRC-16/ARC;

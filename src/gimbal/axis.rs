@@ -665,7 +665,7 @@ impl Axis {
         }
     }
 
-    /// Move to `deg` and wait until settled: set-point handshake (canopen.md §2.5), target
+    /// Move to `deg` and wait until settled: set-point handshake (docs/protocols/canopen.md §2.5), target
     /// reached (bit 10, trusted only after the acknowledge of bit 12), then the actual position
     /// inside the settle window for the dwell time. Checks bits 13 and 11.
     pub async fn move_to(&mut self, deg: f64) -> Result<MoveReport, AxisError> {

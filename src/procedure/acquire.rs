@@ -1,4 +1,4 @@
-//! Acquisition: take the bench through the steps of bench-layout.md §3 and collect every
+//! Acquisition: take the bench through the steps of docs/method/bench-layout.md §3 and collect every
 //! sighting. Decisions during the run (the alignment loop) use the same reductions as the
 //! evaluation afterwards.
 
@@ -414,7 +414,7 @@ impl<'a, B: Bench> Acquisition<'a, B> {
         self.end(Step::ReturnToZero).await
     }
 
-    /// The whole acquisition, in the order of bench-layout.md §3.
+    /// The whole acquisition, in the order of docs/method/bench-layout.md §3.
     pub async fn run_all(&mut self) -> Result<(), BenchError> {
         self.alignment().await?;
         self.offsets(false).await?;

@@ -11,7 +11,7 @@ use shaftcal_sim::bench::ShaftId;
 
 use super::reduce::Reduced;
 
-/// The stations of bench-layout.md §1.3.
+/// The stations of docs/method/bench-layout.md §1.3.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub enum StationId {
     /// Over the fore-aft line, at P's height.

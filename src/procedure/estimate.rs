@@ -1,5 +1,5 @@
-//! Shaft-tilt estimation from the sweeps (bench-layout.md §3 steps 6–8): the circle fits of
-//! error-model.md §8.1 with a stated outlier rule, and the mapping of the fitted cone onto the
+//! Shaft-tilt estimation from the sweeps (docs/method/bench-layout.md §3 steps 6–8): the circle fits of
+//! docs/method/error-model.md §8.1 with a stated outlier rule, and the mapping of the fitted cone onto the
 //! model parameters with standard deviations from the a-posteriori reading noise.
 
 use serde::Serialize;

@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use super::bench::{FacePair, StationId, Target};
 use super::reduce::Reduced;
 
-/// The procedure steps (bench-layout.md §3).
+/// The procedure steps (docs/method/bench-layout.md §3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Step {

@@ -1,4 +1,4 @@
-//! The calibration procedure (bench-layout.md §3): reductions, estimation, requirements.
+//! The calibration procedure (docs/method/bench-layout.md §3): reductions, estimation, requirements.
 
 pub mod acquire;
 pub mod bench;

@@ -1,11 +1,11 @@
-//! The reductions of bench-layout.md §2–§3: from two-face theodolite readings to the quantities
+//! The reductions of docs/method/bench-layout.md §2–§3: from two-face theodolite readings to the quantities
 //! of each procedure step. Pure functions, radians throughout.
 
 use nalgebra::{Matrix3, Vector3};
 use shaftcal_sim::model::offsets::delta_h_from_raw;
 use shaftcal_sim::model::rot::{euler_hpr, rodrigues, wrap_pi};
 
-/// One sighting reduced over a face pair (bench-layout.md §2.1).
+/// One sighting reduced over a face pair (docs/method/bench-layout.md §2.1).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Reduced {
     /// `Hz̄ = Hz_I + ½ wrap(Hz_II − Hz_I − 180°)`, in [0, 2π).
@@ -88,7 +88,7 @@ pub fn delta_h(
 }
 
 /// Step 5: the frame of a cube from the azimuth `a` of its x normal and the elevations of its
-/// x and y normals, with squareness `sigma` (bench-layout.md §3, `F(A, e_x, e_y, σ)`). Rows are the
+/// x and y normals, with squareness `sigma` (docs/method/bench-layout.md §3, `F(A, e_x, e_y, σ)`). Rows are the
 /// frame's axes in L.
 pub fn cube_frame(a: f64, e_x: f64, e_y: f64, sigma: f64) -> Matrix3<f64> {
     let x = Vector3::new(e_x.cos() * a.cos(), e_x.cos() * a.sin(), -e_x.sin());

@@ -15,7 +15,7 @@ use shaftcal_sim::theodolite::{BenchTruth, InstrumentErrors, Mirror, Pentaprism,
 use crate::config::{BenchConfig, SimConfig};
 use crate::procedure::bench::{InsAlignment, StationId, Target};
 
-/// Station positions in L, metres (bench-layout.md §1.3; z down).
+/// Station positions in L, metres (docs/method/bench-layout.md §1.3; z down).
 pub fn station_position(s: StationId) -> Vector3<f64> {
     match s {
         StationId::S1 => Vector3::new(1.5, 0.0, -0.30),

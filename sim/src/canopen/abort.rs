@@ -1,5 +1,5 @@
 //! The SDO abort codes the simulated server sends (CiA 301 table 22), written from the
-//! spec table in canopen.md §1.3.
+//! spec table in docs/protocols/canopen.md §1.3.
 
 /// An SDO abort code.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

@@ -1,7 +1,7 @@
 //! The simulated CiA 402 drive: power state machine, profile-position mode with the
 //! set-point handshake, a trapezoidal motion profile, following error, software limits.
 //!
-//! Written from canopen.md §2 (statusword/controlword tables §2.2–2.4, handshake §2.5). Sans-IO:
+//! Written from docs/protocols/canopen.md §2 (statusword/controlword tables §2.2–2.4, handshake §2.5). Sans-IO:
 //! time comes in as `now` (motion time, already scaled by the caller).
 
 use std::time::Duration;
@@ -193,7 +193,7 @@ impl Drive {
         self.velocity != 0.0 || self.moving_to_target || self.pending.is_some()
     }
 
-    /// 0x6041 statusword with the exact bits of canopen.md §2.3.
+    /// 0x6041 statusword with the exact bits of docs/protocols/canopen.md §2.3.
     pub fn statusword(&self, mode: i8) -> u16 {
         let base: u16 = match self.state {
             PowerState::NotReadyToSwitchOn => 0x0000,

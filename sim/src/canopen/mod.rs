@@ -1,5 +1,5 @@
 //! Simulated gimbal drives: CANopen (CiA 301) nodes with the CiA 402 drive profile, written
-//! from `canopen.md` as the device half of the protocol (this crate never uses the master's
+//! from `docs/protocols/canopen.md` as the device half of the protocol (this crate never uses the master's
 //! code).
 //!
 //! * [`node::DriveNode`]: one drive, sans-IO (`handle(now, frame)`, `poll(now)`), writing the
@@ -111,7 +111,7 @@ pub struct DriveConfig {
     pub time_scale: f64,
 }
 
-/// Encoder counts per revolution of the default drives (2^20, canopen.md §2.5).
+/// Encoder counts per revolution of the default drives (2^20, docs/protocols/canopen.md §2.5).
 pub const COUNTS_PER_REV: u32 = 1 << 20;
 
 impl DriveConfig {
@@ -151,7 +151,7 @@ impl DriveConfig {
         Self::base(2, ShaftId::StarAzimuth, "SimGimbal-Star-Azimuth")
     }
 
-    /// Star-sensor pitch drive, node 3, software limits ±81° (canopen.md §2.6).
+    /// Star-sensor pitch drive, node 3, software limits ±81° (docs/protocols/canopen.md §2.6).
     pub fn star_pitch() -> Self {
         let mut c = Self::base(3, ShaftId::StarPitch, "SimGimbal-Star-Pitch");
         c.soft_limits = (-235_930, 235_930);

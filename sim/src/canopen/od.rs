@@ -1,5 +1,5 @@
 //! The simulated drive's object dictionary: typed entries with access rights, checked
-//! against the SDO abort rules of CiA 301 (canopen.md §1.3, §5.6).
+//! against the SDO abort rules of CiA 301 (docs/protocols/canopen.md §1.3, §5.6).
 
 use std::collections::BTreeMap;
 

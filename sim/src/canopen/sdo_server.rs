@@ -1,5 +1,5 @@
 //! SDO server, the device half of CiA 301 §7.2.4 (expedited and segmented, both
-//! directions), written from the frame table in canopen.md §1.3.
+//! directions), written from the frame table in docs/protocols/canopen.md §1.3.
 //!
 //! ```text
 //! ccs (byte 0 bits 7..5) from the client: 0 download segment, 1 initiate download,
@@ -278,7 +278,7 @@ mod tests {
             .collect()
     }
 
-    /// The verified python-canopen transcript of canopen.md §1.3, server side.
+    /// The verified python-canopen transcript of docs/protocols/canopen.md §1.3, server side.
     #[test]
     fn transcript() {
         let mut s = SdoServer::default();

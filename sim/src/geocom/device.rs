@@ -16,7 +16,7 @@ use super::wire::{self, Line, Out, ReplyHeader, RequestError, code};
 use crate::bench::ShaftState;
 use crate::theodolite::{Face, Sighting, compensator_reading, observe};
 
-/// RPC numbers the simulated instrument implements (geocom.md §3).
+/// RPC numbers the simulated instrument implements (docs/protocols/geocom.md §3).
 pub mod rpc {
     /// `COM_NullProc`.
     pub const COM_NULL_PROC: u16 = 0;
@@ -66,7 +66,7 @@ pub mod rpc {
     pub const AUT_CHANGE_FACE: u16 = 9028;
 }
 
-/// RPC return codes the instrument produces (geocom.md §5).
+/// RPC return codes the instrument produces (docs/protocols/geocom.md §5).
 pub mod rc {
     /// `GRC_NA`: licence not available.
     pub const NA: u16 = 27;
@@ -282,7 +282,7 @@ impl Device {
             Line::Text(t) => t,
         };
         if text.as_slice() == b"c" {
-            // Abort (geocom.md §2.8): nothing runs between requests in this synchronous model.
+            // Abort (docs/protocols/geocom.md §2.8): nothing runs between requests in this synchronous model.
             return self.emit_bytes(b"?\r\n".to_vec(), start);
         }
         let req = match wire::parse_request(text) {

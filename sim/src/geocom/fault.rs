@@ -1,4 +1,4 @@
-//! Fault injection for the simulated GeoCOM instrument (geocom.md §7, §11): what the field has
+//! Fault injection for the simulated GeoCOM instrument (docs/protocols/geocom.md §7, §11): what the field has
 //! seen go wrong on a serial link, scheduled per scenario.
 
 use std::time::Duration;

@@ -1,5 +1,5 @@
 //! The simulated Leica GeoCOM theodolite: the device half of the protocol, written from
-//! `geocom.md` (this crate never uses the driver's code), served on any byte stream or on a
+//! `docs/protocols/geocom.md` (this crate never uses the driver's code), served on any byte stream or on a
 //! pseudo-terminal.
 //!
 //! Layers:
@@ -100,7 +100,7 @@ pub fn wire_time(n: usize, baud: u32) -> Duration {
 
 /// Serve GeoCOM on any byte stream until the peer closes it or a fault drops the link.
 ///
-/// Requests are handled one at a time, like the instrument (geocom.md §2.1). Simulated time is
+/// Requests are handled one at a time, like the instrument (docs/protocols/geocom.md §2.1). Simulated time is
 /// tokio time since the call, so paused-clock tests run positioning and late replies instantly.
 /// With wire-time emulation a request is handled only once its last byte would have arrived, and
 /// a reply is written once its last byte would have been sent.

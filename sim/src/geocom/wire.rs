@@ -1,4 +1,4 @@
-//! The device half of the GeoCOM ASCII framing (geocom.md §2, §6, §11), written from the spec:
+//! The device half of the GeoCOM ASCII framing (docs/protocols/geocom.md §2, §6, §11), written from the spec:
 //! a bounded request-line assembler, the request parser and the reply formatter.
 //!
 //! Request: `[<LF>]%R1Q,<RPC>[,<TrId>[,<CRC>]]:[<P0>][,<P1>,...]<CR><LF>`
@@ -7,7 +7,7 @@
 use bytes::{Buf, BytesMut};
 use tokio_util::codec::Decoder;
 
-/// Communication return codes the server itself produces (geocom.md §5.1).
+/// Communication return codes the server itself produces (docs/protocols/geocom.md §5.1).
 pub mod code {
     /// `GRC_OK`.
     pub const OK: u16 = 0;
@@ -25,7 +25,7 @@ pub mod code {
     pub const COM_NO_CHECKSUM: u16 = 3110;
 }
 
-/// CRC-16/ARC (poly 0x8005 reflected, init 0, xorout 0; check value 0xBB3D), geocom.md §2.5.
+/// CRC-16/ARC (poly 0x8005 reflected, init 0, xorout 0; check value 0xBB3D), docs/protocols/geocom.md §2.5.
 pub fn crc16(parts: &[&[u8]]) -> u16 {
     let mut crc: u16 = 0;
     for part in parts {
@@ -53,7 +53,7 @@ pub enum Line {
 }
 
 /// The server's line assembler: splits on LF, strips CR, ignores empty lines (a leading LF
-/// clears the buffer, geocom.md §2.2), and bounds the buffer (an over-long line is reported once
+/// clears the buffer, docs/protocols/geocom.md §2.2), and bounds the buffer (an over-long line is reported once
 /// as [`Line::Overrun`] and skipped up to its LF).
 #[derive(Debug, Clone)]
 pub struct LineAssembler {
@@ -164,7 +164,7 @@ pub fn parse_request(line: &[u8]) -> Result<Request, RequestError> {
     let crc = match fields.get(2) {
         Some(c) => {
             let got: u16 = c.parse().map_err(|_| RequestError::Checksum { trid })?;
-            // Coverage: the line without the `,<crc>` field (geocom.md §2.5).
+            // Coverage: the line without the `,<crc>` field (docs/protocols/geocom.md §2.5).
             let crc_start = 5 + fields[0].len() + 1 + fields[1].len();
             let computed = crc16(&[&line[..crc_start], &line[5 + colon..]]);
             if got != computed {
@@ -221,7 +221,7 @@ pub enum Out {
 }
 
 /// Format a double with `digits` decimals, trailing zeros stripped but one kept after the point
-/// (geocom.md §2.6: "1.99975 with 3 digits is 2.0").
+/// (docs/protocols/geocom.md §2.6: "1.99975 with 3 digits is 2.0").
 pub fn format_double(x: f64, digits: u8) -> String {
     let mut s = format!("{:.*}", usize::from(digits), x);
     if s.contains('.') {
@@ -299,7 +299,7 @@ pub fn format_reply(h: ReplyHeader, rc: u16, params: &[Out], digits: u8) -> Vec<
 }
 
 /// The transaction id the instrument echoes: a 16-bit signed wrap of what was sent
-/// (geocom.md §2.4: after 32767 the instrument answers -32768, -32767, …).
+/// (docs/protocols/geocom.md §2.4: after 32767 the instrument answers -32768, -32767, …).
 pub fn wrap_trid(trid: i64) -> i64 {
     // Truncation to 16 bits is the documented instrument behaviour.
     i64::from(trid as i16)

@@ -1,4 +1,4 @@
-//! The corrected transfer chain (error-model.md §3–§4, eq. 17 corrected) and the transfer errors
+//! The corrected transfer chain (docs/method/error-model.md §3–§4, eq. 17 corrected) and the transfer errors
 //! in both directions.
 //!
 //! `P = C_b^s = C_h^s(θ) C_g^h(γ) C_{c'}^g C_c^{c'} C_I^c C_b^I(β)`, `C_b^I = R(n_β, β)ᵀ`,
@@ -39,7 +39,7 @@ pub struct Calib {
     /// ρy, pitch offset.
     pub rho_y: f64,
     /// ΔH_z: the clockwise (FRD) azimuth rotation from the INS frame to the star frame,
-    /// `ΔH_z = -ΔH_(1)` of eq. 1 (error-model.md §3).
+    /// `ΔH_z = -ΔH_(1)` of eq. 1 (docs/method/error-model.md §3).
     pub dh_z: f64,
 }
 
@@ -51,7 +51,7 @@ impl Calib {
 }
 
 /// The same parameters in the units of the JSON interfaces and the configuration files:
-/// arcseconds, with `calib = [rho_x_as, rho_y_as, dH_z_deg]` (model-eval.md).
+/// arcseconds, with `calib = [rho_x_as, rho_y_as, dH_z_deg]` (docs/method/model-eval.md).
 /// Missing fields are zero; unknown fields are refused so that a typo is not silently ignored.
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -102,7 +102,7 @@ pub struct Carrier {
 }
 
 impl Carrier {
-    /// From `[roll, pitch, heading]` in degrees (model-eval.md `carrier_deg`).
+    /// From `[roll, pitch, heading]` in degrees (docs/method/model-eval.md `carrier_deg`).
     pub fn from_deg(rph: [f64; 3]) -> Self {
         Carrier {
             roll: rph[0].to_radians(),
@@ -168,7 +168,7 @@ impl NavErrors {
     }
 }
 
-/// Every output of one chain evaluation, radians (model-eval.md `transfer_*`).
+/// Every output of one chain evaluation, radians (docs/method/model-eval.md `transfer_*`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TransferErrors {
     /// Rotation vectors in the nav frame.
@@ -182,7 +182,7 @@ pub struct TransferErrors {
 }
 
 impl TransferErrors {
-    /// The same values in arcseconds, in the layout of model-eval.md.
+    /// The same values in arcseconds, in the layout of docs/method/model-eval.md.
     pub fn to_arcsec(&self) -> TransferErrorsArcsec {
         let v3 = |v: Vector3<f64>| [rad_to_as(v.x), rad_to_as(v.y), rad_to_as(v.z)];
         TransferErrorsArcsec {
@@ -195,7 +195,7 @@ impl TransferErrors {
     }
 }
 
-/// [`TransferErrors`] in arcseconds with the field names of model-eval.md.
+/// [`TransferErrors`] in arcseconds with the field names of docs/method/model-eval.md.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct TransferErrorsArcsec {
     /// `eA_n_as`.
@@ -495,7 +495,7 @@ mod tests {
         #![proptest_config(ProptestConfig::with_cases(128))]
 
         /// The exact and first-order chains agree to better than 0.01" for 10" tilts and mounts
-        /// and 60" calibration offsets (error-model.md §4); Euler and LOS errors to 0.1" (tan²
+        /// and 60" calibration offsets (docs/method/error-model.md §4); Euler and LOS errors to 0.1" (tan²
         /// amplification near 80°). Larger mounts are second order: 60" mounts differ by ~0.02".
         #[test]
         fn first_order_matches_exact(
@@ -522,7 +522,7 @@ mod tests {
                 prop_assert!((a - b).abs() < 0.01, "nav {a} vs {b}");
             }
             // Euler angles and the LOS azimuth are singular at the zenith: compare them up to
-            // 80° of boresight elevation, as error-model.md §4 states its figure.
+            // 80° of boresight elevation, as docs/method/error-model.md §4 states its figure.
             let c_n_s = chain.p_true(&pose) * chain.c_n_b(&pose);
             prop_assume!((-c_n_s[(0, 2)]).asin().abs() <= 80f64.to_radians());
             for (a, b) in ex.euler_s_as.iter().zip(&fo.euler_s_as)

@@ -1,4 +1,4 @@
-//! The corrected shaft error model (error-model.md §1–§4, §6–§8).
+//! The corrected shaft error model (docs/method/error-model.md §1–§4, §6–§8).
 //!
 //! * [`rot`]: passive DCMs, Rodrigues, the rotation-vector exp/log maps, Euler angles.
 //! * [`shaft`]: one tilted shaft, exact and first order.

@@ -1,4 +1,4 @@
-//! Exact readings of the shaft-tilt calibration sightings (error-model.md §8, model-eval.md `sim`).
+//! Exact readings of the shaft-tilt calibration sightings (docs/method/error-model.md §8, docs/method/model-eval.md `sim`).
 //! These are the simulator's half of the estimators: the fits never see these formulas.
 
 use nalgebra::Vector3;

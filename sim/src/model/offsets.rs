@@ -1,4 +1,4 @@
-//! The theodolite calibrations of error-model.md §6: ΔH by mutual sighting (eq. 1 with its wrap
+//! The theodolite calibrations of docs/method/error-model.md §6: ΔH by mutual sighting (eq. 1 with its wrap
 //! rule) and the level offsets ρx, ρy from cube-normal elevations.
 
 use super::rot::wrap_deg;

@@ -1,4 +1,4 @@
-//! Rotation primitives in the conventions of error-model.md §1: passive DCMs
+//! Rotation primitives in the conventions of docs/method/error-model.md §1: passive DCMs
 //! (`v^b = C_a^b v^a`), FRD body frames, NED navigation frame.
 //!
 //! Everything here is plain `f64` radians; the `*_as`/`*_deg` helpers convert at the edges.

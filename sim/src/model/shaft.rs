@@ -1,4 +1,4 @@
-//! One tilted shaft (error-model.md §1–§2): an exact rotation by the shaft angle about a unit axis
+//! One tilted shaft (docs/method/error-model.md §1–§2): an exact rotation by the shaft angle about a unit axis
 //! tilted by a small angle from its nominal direction, and its first-order form.
 
 use nalgebra::{Matrix3, Vector3};
@@ -101,7 +101,7 @@ mod tests {
 
     #[test]
     fn paper_one_parameter_pitch_matches_corrected_eq5_exact_form() {
-        // error-model.md §2.1: exact C_p^s for n = (0, cos ε, sin ε).
+        // docs/method/error-model.md §2.1: exact C_p^s for n = (0, cos ε, sin ε).
         let (th, eps) = (0.9_f64, as_to_rad(7.0));
         let (st, ct) = th.sin_cos();
         let (se, ce) = eps.sin_cos();

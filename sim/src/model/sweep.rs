@@ -1,4 +1,4 @@
-//! The paper's section-5 sweep (error-model.md §7): θ from −80° to +80°, the INS azimuth turning
+//! The paper's section-5 sweep (docs/method/error-model.md §7): θ from −80° to +80°, the INS azimuth turning
 //! clockwise and the star azimuth counter-clockwise, `β = +s`, `γ = −s`, `s = k (θ + 80°)`.
 
 use super::chain::{Chain, NavErrors, Pose};
@@ -27,7 +27,7 @@ fn minus_one() -> f64 {
 }
 
 impl Schedule {
-    /// Schedule A of error-model.md §7.1.
+    /// Schedule A of docs/method/error-model.md §7.1.
     pub fn a() -> Self {
         Schedule {
             name: "A".into(),
@@ -140,7 +140,7 @@ mod tests {
 
     #[test]
     fn reproduces_section_7_2_numbers() {
-        // error-model.md §7.2, exact model.
+        // docs/method/error-model.md §7.2, exact model.
         let grid = PitchGrid::default();
         let a = sweep_max(&paper_chain([0.0; 3]), &grid.poses(&Schedule::a()));
         let b = sweep_max(&paper_chain([0.0; 3]), &grid.poses(&Schedule::b()));
