@@ -212,6 +212,6 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
 /// `shaftcal sweep`: see [`crate::run::ad_hoc_sweep`].
 pub async fn sweep(args: crate::cli::SweepArgs) -> anyhow::Result<ExitCode> {
     let report = crate::run::ad_hoc_sweep(&args).await?;
-    print!("{report}");
-    Ok(ExitCode::SUCCESS)
+    print!("{}", report.text);
+    Ok(ExitCode::from(report.outcome.exit_code()))
 }

@@ -131,8 +131,9 @@ fn default_unit_passes_and_its_log_reanalyses_identically() {
     assert_eq!(again["evaluation"]["offsets"], r["evaluation"]["offsets"]);
 }
 
-#[test]
-fn ctrl_c_during_a_sweep_ends_aborted_with_the_axes_parked() {
+/// Start a run, wait for the INS azimuth sweep, send `signals` (one after the other, 30 ms
+/// apart) and check that it ends ABORTED with every axis parked and disabled.
+fn signalled_during_a_sweep(signals: &[&str]) {
     let tmp = tempfile::tempdir().unwrap();
     let cfg = tmp.path().join("default.toml");
     std::fs::write(&cfg, default_config()).unwrap();
@@ -159,11 +160,16 @@ fn ctrl_c_during_a_sweep_ends_aborted_with_the_axes_parked() {
         }
     }
     assert!(seen.last().unwrap().starts_with("step: 6"), "{seen:?}");
-    let status = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
+    for (k, sig) in signals.iter().enumerate() {
+        if k > 0 {
+            std::thread::sleep(std::time::Duration::from_millis(30));
+        }
+        let status = Command::new("kill")
+            .args([&format!("-{sig}"), &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(status.success());
+    }
     let out = child.wait_with_output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert_eq!(out.status.code(), Some(3), "{stdout}");
@@ -174,9 +180,25 @@ fn ctrl_c_during_a_sweep_ends_aborted_with_the_axes_parked() {
     let ev = events(&dir);
     assert!(
         ev.iter()
-            .any(|t| t == "axes quick-stopped, parked and disabled"),
+            .any(|t| t.ends_with("parked; disabled ins_azimuth, star_azimuth, star_pitch")),
         "{ev:?}"
     );
+}
+
+#[test]
+fn ctrl_c_during_a_sweep_ends_aborted_with_the_axes_parked() {
+    signalled_during_a_sweep(&["INT"]);
+}
+
+#[test]
+fn a_second_ctrl_c_during_the_teardown_does_not_skip_the_disable() {
+    signalled_during_a_sweep(&["INT", "INT", "INT"]);
+}
+
+#[test]
+fn sigterm_and_sighup_end_a_run_like_ctrl_c() {
+    signalled_during_a_sweep(&["TERM"]);
+    signalled_during_a_sweep(&["HUP"]);
 }
 
 fn faulted(fault: &str) -> (serde_json::Value, String, PathBuf, tempfile::TempDir) {

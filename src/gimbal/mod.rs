@@ -138,7 +138,10 @@ impl Gimbal {
     /// the reaction to another error.
     pub async fn quick_stop_all(&mut self) {
         for a in &mut self.axes {
-            if a.status().state == Some(crate::canopen::cia402::State::OperationEnabled)
+            let st = a.status();
+            // Nothing goes to a drive whose heartbeat is lost (it would only time out).
+            if st.state == Some(crate::canopen::cia402::State::OperationEnabled)
+                && !st.heartbeat_lost
                 && let Err(e) = a.quick_stop().await
             {
                 tracing::error!(axis = %a.config().name, %e, "quick stop failed");

@@ -146,9 +146,23 @@ pub enum BenchError {
         /// What happened.
         reason: String,
     },
-    /// The operator aborted (Ctrl-C or an answer at a prompt).
+    /// The operator aborted (Ctrl-C, SIGTERM, SIGHUP or an answer at a prompt).
     #[error("aborted by the operator")]
     Aborted,
+    /// A drive's link was lost; the run stopped wherever it was.
+    #[error(
+        "axis {axis}: {}: the run stopped and the other axes were quick-stopped; check the drive's power, its CAN cable and termination",
+        if *.closed { "the CAN link closed" } else { "heartbeat lost" }
+    )]
+    LinkLost {
+        /// The axis.
+        axis: String,
+        /// The transport closed (rather than the heartbeat timing out).
+        closed: bool,
+    },
+    /// The bench could not be connected.
+    #[error("{0}")]
+    Connect(String),
     /// The recorder could not write (the run must not go on without its log).
     #[error("recording failed: {0}")]
     Record(String),

@@ -25,8 +25,10 @@ pub trait Motion {
     ) -> impl Future<Output = Result<f64, BenchError>>;
 }
 
-/// A question to the person at the bench; `Ok` when they confirm, `Err(Aborted)` to stop.
-pub type Prompt = Box<dyn FnMut(&str) -> Result<(), BenchError> + Send>;
+/// A question to the person at the bench; `Ok` when they confirm, `Err(Aborted)` to stop. The
+/// answer is awaited, so the run can cancel a pending question (a lost drive, a signal).
+pub type Prompt =
+    Box<dyn FnMut(String) -> futures::future::BoxFuture<'static, Result<(), BenchError>> + Send>;
 
 /// Where the bench sends what it records.
 pub type RecordSink = Box<dyn FnMut(BenchRecord) -> Result<(), BenchError> + Send>;
@@ -107,12 +109,12 @@ where
         self.measuring
     }
 
-    /// The motion side (for teardown).
-    pub fn motion_mut(&mut self) -> &mut M {
-        &mut self.motion
+    /// The motion side.
+    pub fn motion(&self) -> &M {
+        &self.motion
     }
 
-    fn place(
+    async fn place(
         &mut self,
         name: &str,
         station: StationId,
@@ -152,7 +154,7 @@ where
                     )
                 };
                 (self.record)(BenchRecord::Operator(msg.clone()))?;
-                ask(&msg)
+                ask(msg).await
             }
         }
     }
@@ -193,7 +195,7 @@ where
                 })?;
         let mut pairs = Vec::new();
         for set in 0..sets.max(1) {
-            self.place(&name, station, target, set)?;
+            self.place(&name, station, target, set).await?;
             let client = self
                 .theodolites
                 .get_mut(&name)
@@ -250,7 +252,7 @@ where
                     .adjust_ins(measured);
                 Ok(())
             }
-            Operator::Console(ask) => ask(&format!("{msg} Press Enter when done.")),
+            Operator::Console(ask) => ask(format!("{msg} Press Enter when done.")).await,
         }
     }
 

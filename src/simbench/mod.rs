@@ -4,5 +4,6 @@
 
 pub mod devices;
 pub mod direct;
+pub mod fault;
 pub mod hil;
 pub mod world;

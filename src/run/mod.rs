@@ -1,0 +1,428 @@
+//! `shaftcal run`: a whole calibration on a bench, real or simulated, ending in a verdict.
+//!
+//! The shape that keeps the hardware safe: [`run`] sets up the log, then calls the fallible body
+//! ([`body`]: connect, identify, acquire) and, whatever the body returned (an error, a signal, a
+//! lost drive, a panic in a step), tears the drives down after it, then evaluates, writes the run
+//! folder and finishes the log. Every measurement taken is in the log whatever happens.
+//!
+//! * [`session`]: connecting the devices; [`guard`]: the drive guard and its teardown;
+//!   [`link`]: the link-lost signal; [`signals`]: SIGINT, SIGTERM, SIGHUP;
+//!   [`motion`]: moves through the guard; [`record`]: recording glue; [`progress`]: what the
+//!   operator sees; [`sweep`]: `shaftcal sweep`.
+
+pub mod guard;
+pub mod link;
+pub mod motion;
+pub mod progress;
+pub mod record;
+pub(crate) mod session;
+pub mod signals;
+pub mod sweep;
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant, SystemTime};
+
+use futures::FutureExt as _;
+use sha2::{Digest, Sha256};
+
+use self::progress::ProgressUi;
+use self::record::{hex, log_results, sanitize, to_record_outcome};
+use self::session::Session;
+use self::signals::Shutdown;
+use crate::config::{Backend, BenchConfig, ConfigError};
+use crate::procedure::acquire::{Acquisition, Progress};
+use crate::procedure::bench::BenchError;
+use crate::procedure::evaluate::{Evaluation, evaluate};
+use crate::procedure::measure::Measurement;
+use crate::procedure::report::{RunHeader, write_reports};
+use crate::procedure::requirements::Outcome;
+use crate::record::{Recorder, RecorderOptions};
+
+pub use self::record::MeasurementRecord;
+pub use self::sweep::ad_hoc_sweep;
+
+/// Options of a run.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Output folder (overrides the configuration's `output_dir`).
+    pub out: Option<PathBuf>,
+    /// Operator name (overrides the configuration's).
+    pub operator: Option<String>,
+    /// Show progress bars on the terminal.
+    pub progress: bool,
+    /// Print the current step as plain lines on standard error (when there are no bars).
+    pub step_lines: bool,
+}
+
+/// What a finished run reports.
+#[derive(Debug)]
+pub struct RunSummary {
+    /// The run folder.
+    pub dir: PathBuf,
+    /// The verdict.
+    pub verdict: Outcome,
+    /// The evaluation.
+    pub evaluation: Evaluation,
+    /// Why the run stopped early.
+    pub stop_reason: Option<String>,
+    /// Wall time of the whole run.
+    pub wall: Duration,
+    /// Time spent in moves (commanded to settled), wall-clock.
+    pub motion: Duration,
+    /// Time spent in theodolite two-face measurements, wall-clock.
+    pub measuring: Duration,
+    /// The files written.
+    pub files: Vec<PathBuf>,
+}
+
+/// A run that could not even start (bad configuration, no output folder, no log).
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RunError {
+    /// The configuration is not usable.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// A file or folder could not be written.
+    #[error("cannot write {path}: {source}")]
+    Io {
+        /// The path.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The log could not be created.
+    #[error("cannot create the run log: {0}")]
+    Record(#[from] crate::record::RecordError),
+    /// The simulated devices could not be started.
+    #[error("cannot start the simulated bench: {0} (are pseudo-terminals available? /dev/ptmx)")]
+    Sim(std::io::Error),
+    /// The signal handlers could not be installed.
+    #[error("cannot install the signal handlers: {0}")]
+    Signals(std::io::Error),
+}
+
+fn utc_now() -> String {
+    humantime::format_rfc3339_seconds(SystemTime::now()).to_string()
+}
+
+fn stamp_for_folder() -> String {
+    utc_now().replace([':', '-'], "")
+}
+
+/// Run a calibration from a configuration file.
+pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, RunError> {
+    // From here to the end of the process SIGINT, SIGTERM and SIGHUP are ours: none of them can
+    // kill the process half-way through the teardown.
+    let mut shutdown = Shutdown::install().map_err(RunError::Signals)?;
+    let t0 = Instant::now();
+    let cfg = BenchConfig::from_file(config_path)?;
+    let config_bytes = std::fs::read(config_path).map_err(|source| RunError::Io {
+        path: config_path.to_path_buf(),
+        source,
+    })?;
+    let sha = hex(&Sha256::digest(&config_bytes));
+    let out_root = opts.out.clone().unwrap_or_else(|| cfg.output_dir.clone());
+    let (run_id, dir) = new_run_folder(&out_root, &sanitize(&cfg.unit.serial))?;
+    let recorder = Recorder::create(dir.join("run.mcap"), RecorderOptions::default())?;
+    let started = utc_now();
+    let operator_name = opts
+        .operator
+        .clone()
+        .unwrap_or_else(|| cfg.station.operator.clone());
+    write_run_metadata(&recorder, &cfg, config_path, config_bytes)?;
+
+    // The fallible body, then the teardown, whatever the body did.
+    let mut session = Session::default();
+    let mut measurements: Vec<Measurement> = Vec::new();
+    let body = body(
+        &cfg,
+        &recorder,
+        &mut session,
+        &mut shutdown,
+        &opts,
+        &operator_name,
+        &mut measurements,
+    );
+    let result = catch_panics(body).await;
+    let teardown = session.teardown().await;
+    let (mut stopped, mut stop_reason) = match &result {
+        Ok(()) => (None, None),
+        Err(s) => (Some(s.outcome()), Some(s.to_string())),
+    };
+    if let Some(ev) = recorder
+        .channel::<crate::record::messages::ProcedureEvent>()
+        .ok()
+        .zip(teardown.as_ref())
+    {
+        let _ = ev.0.log(&crate::record::messages::ProcedureEvent {
+            kind: crate::record::messages::EventKind::StepEnd,
+            step: "teardown".into(),
+            step_index: 99,
+            attempt: 1,
+            text: Some(ev.1.summary()),
+            outcome: None,
+        });
+    }
+    if let Some(t) = teardown.as_ref().filter(|t| !t.problems.is_empty()) {
+        let msg = format!("teardown: {}", t.problems.join("; "));
+        match stop_reason.as_mut() {
+            None => {
+                stopped = Some(Outcome::Error);
+                stop_reason = Some(msg);
+            }
+            Some(r) => r.push_str(&format!(" ({msg})")),
+        }
+    }
+
+    let evaluation = evaluate(&cfg, &measurements, stopped);
+    let header = RunHeader {
+        run_id,
+        unit_model: cfg.unit.model.clone(),
+        unit_serial: cfg.unit.serial.clone(),
+        station: cfg.station.name.clone(),
+        operator: operator_name,
+        backend: match cfg.backend {
+            Backend::Sim => "sim".into(),
+            Backend::Hardware => "hardware".into(),
+        },
+        software_version: env!("CARGO_PKG_VERSION").into(),
+        config_sha256: sha,
+        config_path: config_path.display().to_string(),
+        started_utc: started,
+        finished_utc: utc_now(),
+        instruments: session.identities_json(),
+        stop_reason: stop_reason.clone(),
+    };
+    log_results(&recorder, &evaluation);
+    let mut files = write_reports(&dir, &header, &evaluation, &measurements).map_err(|source| {
+        RunError::Io {
+            path: dir.clone(),
+            source,
+        }
+    })?;
+    let motion = session.motion_time();
+    let measuring = session.measuring();
+    session.stop_devices();
+    let result = crate::record::metadata::RunResult {
+        outcome: to_record_outcome(evaluation.verdict),
+        reason: stop_reason.clone(),
+        steps_passed: evaluation
+            .requirements
+            .iter()
+            .filter(|r| r.outcome == Outcome::Pass)
+            .count() as u32,
+        steps_failed: evaluation
+            .requirements
+            .iter()
+            .filter(|r| r.outcome == Outcome::Fail)
+            .count() as u32,
+    };
+    let mut verdict = evaluation.verdict;
+    match recorder.finish(&result) {
+        Ok(f) => files.push(f.path.clone()),
+        Err(e) => {
+            // The log could not be finished: the run cannot be signed off.
+            verdict = Outcome::Error;
+            stop_reason = Some(format!("the run log could not be finished: {e}"));
+        }
+    }
+    Ok(RunSummary {
+        dir,
+        verdict,
+        evaluation,
+        stop_reason,
+        wall: t0.elapsed(),
+        motion,
+        measuring,
+        files,
+    })
+}
+
+/// Why a run stopped before its end.
+#[derive(Debug, thiserror::Error)]
+pub enum Stop {
+    /// The bench failed or the operator aborted.
+    #[error(transparent)]
+    Bench(#[from] BenchError),
+    /// A step panicked (a bug); the drives were torn down after it.
+    #[error("internal error in a step: {0} (the drives were torn down; please report this)")]
+    Panic(String),
+}
+
+impl Stop {
+    /// The outcome of a run stopped by this.
+    pub fn outcome(&self) -> Outcome {
+        match self {
+            Stop::Bench(BenchError::Aborted) => Outcome::Aborted,
+            _ => Outcome::Error,
+        }
+    }
+}
+
+/// Await `body`, turning a panic in it into [`Stop::Panic`], so that the caller's teardown after it
+/// runs in every case.
+pub async fn catch_panics(
+    body: impl std::future::Future<Output = Result<(), BenchError>>,
+) -> Result<(), Stop> {
+    match std::panic::AssertUnwindSafe(body).catch_unwind().await {
+        Ok(r) => r.map_err(Stop::from),
+        Err(panic) => Err(Stop::Panic(panic_message(&*panic))),
+    }
+}
+
+fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
+    p.downcast_ref::<&str>()
+        .map(|s| (*s).to_string())
+        .or_else(|| p.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "a step panicked".into())
+}
+
+/// The fallible part of a run: connect, identify, acquire. Returns at the first error, on a signal
+/// or when a drive's link is lost (racing every wait, the operator's prompt included); the caller
+/// tears down after it.
+async fn body(
+    cfg: &BenchConfig,
+    recorder: &Recorder,
+    session: &mut Session,
+    shutdown: &mut Shutdown,
+    opts: &RunOptions,
+    operator_name: &str,
+    measurements: &mut Vec<Measurement>,
+) -> Result<(), BenchError> {
+    tokio::select! {
+        r = session.connect(cfg, recorder) => r.map_err(BenchError::Connect)?,
+        _ = shutdown.recv() => return Err(BenchError::Aborted),
+    }
+    recorder
+        .metadata(&crate::record::metadata::Station {
+            station_id: cfg.station.name.clone(),
+            host: None,
+            operator: Some(operator_name.to_string()),
+            instruments: session.instrument_records(),
+        })
+        .map_err(|e| BenchError::Record(e.to_string()))?;
+    let mut links = session.link_watch();
+    let Some(bench) = session.bench.as_mut() else {
+        return Err(BenchError::Connect("the bench is not connected".into()));
+    };
+    let progress = ProgressUi::new(opts.progress, opts.step_lines);
+    let events = recorder
+        .channel::<crate::record::messages::ProcedureEvent>()
+        .map_err(|e| BenchError::Record(e.to_string()))?;
+    let meas_channel = recorder
+        .channel_on::<MeasurementRecord>(MeasurementRecord::TOPIC)
+        .map_err(|e| BenchError::Record(e.to_string()))?;
+    let mut step_index = 0u32;
+    let mut on_progress = |p: &Progress, m: Option<&Measurement>| {
+        progress.update(p);
+        use crate::record::messages::{EventKind, ProcedureEvent};
+        match p {
+            Progress::StepStart { step, .. } | Progress::StepEnd { step } => {
+                let start = matches!(p, Progress::StepStart { .. });
+                if start {
+                    step_index += 1;
+                }
+                let _ = events.log(&ProcedureEvent {
+                    kind: if start {
+                        EventKind::StepStart
+                    } else {
+                        EventKind::StepEnd
+                    },
+                    step: step.title().into(),
+                    step_index,
+                    attempt: 1,
+                    text: None,
+                    outcome: None,
+                });
+                recorder.flush();
+            }
+            Progress::Note(text) => {
+                let _ = events.log(&ProcedureEvent {
+                    kind: EventKind::Prompt,
+                    step: String::new(),
+                    step_index,
+                    attempt: 1,
+                    text: Some(text.clone()),
+                    outcome: None,
+                });
+            }
+            Progress::Sighted { .. } => {}
+        }
+        if let Some(m) = m {
+            let _ = meas_channel.log(&MeasurementRecord(m.clone()));
+        }
+    };
+    let mut acq = Acquisition::new(bench, cfg, &mut on_progress);
+    let result = tokio::select! {
+        r = acq.run_all() => r,
+        _ = shutdown.recv() => Err(BenchError::Aborted),
+        lost = links.lost() => Err(BenchError::LinkLost { axis: lost.axis, closed: lost.closed }),
+    };
+    *measurements = std::mem::take(&mut acq.measurements);
+    drop(acq);
+    progress.finish();
+    result?;
+    if !recorder.health().is_ok() {
+        return Err(BenchError::Record(format!(
+            "the run log failed: {:?}",
+            recorder.health()
+        )));
+    }
+    Ok(())
+}
+
+fn write_run_metadata(
+    recorder: &Recorder,
+    cfg: &BenchConfig,
+    config_path: &Path,
+    config_bytes: Vec<u8>,
+) -> Result<(), RunError> {
+    use crate::record::metadata as md;
+    recorder.metadata(&md::UnitUnderTest {
+        serial: cfg.unit.serial.clone(),
+        part_number: cfg.unit.model.clone(),
+        revision: None,
+        firmware: None,
+    })?;
+    recorder.metadata(&md::FoxgloveDevice {
+        device_name: format!("{} {}", cfg.unit.model, cfg.unit.serial),
+        device_id: Some(cfg.unit.serial.clone()),
+        project_id: Some(cfg.station.name.clone()),
+    })?;
+    // The `software` record is written by the recorder itself at create.
+    recorder.configuration(
+        &md::Configuration {
+            file_name: config_path
+                .file_name()
+                .map(|f| f.to_string_lossy().into_owned()),
+            content: serde_json::to_value(cfg).unwrap_or_default(),
+        },
+        Some(config_bytes),
+    )?;
+    Ok(())
+}
+
+/// A new run folder `<serial>-<UTC stamp>` under `root`; a second run in the same second gets
+/// `-2`, `-3`, ... (the folder is created atomically, so two processes cannot share one).
+pub(crate) fn new_run_folder(root: &Path, prefix: &str) -> Result<(String, PathBuf), RunError> {
+    let io = |path: &Path, source| RunError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    std::fs::create_dir_all(root).map_err(|e| io(root, e))?;
+    let base = format!("{prefix}-{}", stamp_for_folder());
+    for k in 1u32.. {
+        let id = if k == 1 {
+            base.clone()
+        } else {
+            format!("{base}-{k}")
+        };
+        let dir = root.join(&id);
+        match std::fs::create_dir(&dir) {
+            Ok(()) => return Ok((id, dir)),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(io(&dir, e)),
+        }
+    }
+    unreachable!("u32 folders in one second")
+}

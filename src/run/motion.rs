@@ -1,0 +1,87 @@
+//! The motion side of the bench over the drive guard: moves, and each move's axis status into the
+//! log.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use shaftcal_sim::bench::ShaftId;
+use tokio::sync::Mutex;
+
+use super::guard::{DriveError, DriveGuard};
+use crate::gimbal::AxisId;
+use crate::procedure::bench::BenchError;
+use crate::record::Channel;
+use crate::record::messages::AxisStatus;
+use crate::simbench::hil::Motion;
+
+/// Moves through the guard.
+pub struct GimbalMotion {
+    drives: Arc<Mutex<DriveGuard>>,
+    status: Channel<AxisStatus>,
+    /// Total time of the moves.
+    pub motion: Duration,
+}
+
+pub(crate) fn axis_id(shaft: ShaftId) -> AxisId {
+    match shaft {
+        ShaftId::InsAzimuth => AxisId::InsAzimuth,
+        ShaftId::StarAzimuth => AxisId::StarAzimuth,
+        ShaftId::StarPitch => AxisId::StarPitch,
+    }
+}
+
+pub(crate) fn axis_key(shaft: ShaftId) -> &'static str {
+    match shaft {
+        ShaftId::InsAzimuth => "ins_azimuth",
+        ShaftId::StarAzimuth => "star_azimuth",
+        ShaftId::StarPitch => "star_pitch",
+    }
+}
+
+impl GimbalMotion {
+    /// Motion over `drives`, logging each move's status on `status`.
+    pub fn new(drives: Arc<Mutex<DriveGuard>>, status: Channel<AxisStatus>) -> Self {
+        Self {
+            drives,
+            status,
+            motion: Duration::ZERO,
+        }
+    }
+}
+
+fn bench_error(shaft: ShaftId, e: DriveError) -> BenchError {
+    BenchError::Axis {
+        axis: axis_key(shaft),
+        reason: e.to_string(),
+    }
+}
+
+impl Motion for GimbalMotion {
+    async fn move_to(&mut self, shaft: ShaftId, deg: f64) -> Result<f64, BenchError> {
+        let mut g = self.drives.lock().await;
+        let r = g
+            .move_axis(axis_id(shaft), deg)
+            .await
+            .map_err(|e| bench_error(shaft, e))?;
+        self.motion += r.duration;
+        let st = g
+            .gimbal()
+            .map(|g| g.axis(axis_id(shaft)).status())
+            .ok_or_else(|| bench_error(shaft, DriveError::NotConnected))?;
+        let _ = self.status.log(&AxisStatus {
+            axis: axis_key(shaft).into(),
+            actual_deg: r.actual_deg,
+            target_deg: Some(r.target_deg),
+            velocity_deg_s: None,
+            statusword: r.statusword,
+            state: st
+                .state
+                .map_or_else(|| "unknown".into(), |s| format!("{s:?}")),
+            target_reached: r.statusword & 0x0400 != 0,
+            fault: r.statusword & 0x0008 != 0,
+            warning: r.statusword & 0x0080 != 0,
+            internal_limit: r.statusword & 0x0800 != 0,
+        });
+        Ok(r.actual_deg)
+    }
+}

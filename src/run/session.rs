@@ -1,0 +1,355 @@
+//! The session: everything a run connects to (the simulated devices when `backend = "sim"`, the
+//! theodolites, the CAN master and the drive guard, the bench), connected in that order and taken
+//! down in [`Session::teardown`] and [`Session::stop_devices`].
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use std::time::Duration;
+
+use tokio::sync::Mutex;
+use tokio_serial::SerialStream;
+
+use super::guard::{DriveGuard, TeardownReport};
+use super::link::LinkWatch;
+use super::motion::GimbalMotion;
+use super::progress::console_prompt;
+use super::record::{angle_record, exchange_record, hex};
+use crate::can::slcan::{Bitrate, SlcanBus};
+use crate::canopen::master::{Master, MasterConfig, MasterTasks};
+use crate::config::{Backend, BenchConfig, CanTransport};
+use crate::geocom::{Client, ClientOptions, InstrumentInfo};
+use crate::gimbal::AxisId;
+use crate::procedure::bench::BenchError;
+use crate::record::{self, Recorder};
+use crate::simbench::devices::{self, SimDevices};
+use crate::simbench::fault::{FaultInjection, PendingFault};
+use crate::simbench::hil::{BenchRecord, HilBench, Operator};
+
+/// The bench as a run drives it.
+pub(crate) type RunBench = HilBench<SerialStream, FaultInjection<GimbalMotion>>;
+
+/// Everything connected for a run.
+#[derive(Default)]
+pub(crate) struct Session {
+    devices: Option<SimDevices>,
+    identities: BTreeMap<String, InstrumentInfo>,
+    ports: BTreeMap<String, String>,
+    drive_ids: Vec<serde_json::Value>,
+    pub(crate) bench: Option<RunBench>,
+    drives: Option<Arc<Mutex<DriveGuard>>>,
+    master: Option<(Master, MasterTasks)>,
+}
+
+impl Session {
+    /// Connect everything. The drive guard exists from the moment the CAN master runs, so a
+    /// failure (or a cancellation) anywhere after leaves the drives to [`Session::teardown`].
+    pub(crate) async fn connect(
+        &mut self,
+        cfg: &BenchConfig,
+        recorder: &Recorder,
+    ) -> Result<(), String> {
+        let sim = cfg.backend == Backend::Sim;
+        let scale = cfg.sim.as_ref().map_or(1.0, |s| s.time_scale.max(1.0));
+        if sim {
+            self.devices = Some(
+                devices::start(cfg)
+                    .map_err(|e| format!("cannot start the simulated bench: {e}"))?,
+            );
+        }
+        let mut clients = BTreeMap::new();
+        for (name, t) in &cfg.theodolites {
+            let port = match &self.devices {
+                Some(d) => d.theodolites[name].path.display().to_string(),
+                None => t.port.clone().unwrap_or_default(),
+            };
+            let opts = ClientOptions {
+                timeout: Duration::from_millis(t.timeout_ms),
+                motion_timeout: Duration::from_millis(t.positioning_timeout_ms),
+                retries: t.retries,
+                crc: t.crc,
+                ..ClientOptions::default()
+            };
+            let mut c = Client::open(&port, t.baud, opts).await.map_err(|e| {
+                format!(
+                    "theodolite {name} on {port}: {e} (check the cable, the port and the baud rate)"
+                )
+            })?;
+            let info = c
+                .identify()
+                .await
+                .map_err(|e| format!("theodolite {name} on {port}: identify failed: {e}"))?;
+            self.identities.insert(name.clone(), info);
+            self.ports.insert(name.clone(), port);
+            clients.insert(name.clone(), c);
+        }
+        let bus_bitrate = match cfg.can.bitrate {
+            1_000_000 => Bitrate::M1,
+            500_000 => Bitrate::K500,
+            250_000 => Bitrate::K250,
+            125_000 => Bitrate::K125,
+            other => {
+                return Err(format!(
+                    "CAN bitrate {other} is not supported by the SLCAN link: use 1000000, 500000, 250000 or 125000"
+                ));
+            }
+        };
+        let master_cfg = MasterConfig {
+            sdo_timeout: Duration::from_millis(cfg.can.sdo_timeout_ms),
+            heartbeat_timeout: Duration::from_millis(cfg.can.heartbeat_timeout_ms),
+            ..MasterConfig::default()
+        };
+        let (master, tasks) = match (cfg.can.transport, &self.devices) {
+            (CanTransport::Slcan, dev) => {
+                let port = match dev {
+                    Some(d) => d.can_path.display().to_string(),
+                    None => cfg.can.port.clone().unwrap_or_default(),
+                };
+                let bus = SlcanBus::open_serial(&port, bus_bitrate)
+                    .await
+                    .map_err(|e| format!("CAN adapter on {port}: {e}"))?;
+                Master::start(bus, master_cfg)
+            }
+            (CanTransport::Socketcan, _) => {
+                let ifname = cfg.can.interface.clone().unwrap_or_default();
+                let bus = crate::can::socketcan::SocketCanBus::open(&ifname)
+                    .map_err(|e| format!("SocketCAN interface {ifname}: {e} (is it up? ip link set {ifname} up type can bitrate {})", cfg.can.bitrate))?;
+                Master::start(bus, master_cfg)
+            }
+        };
+        self.master = Some((master.clone(), tasks));
+        // Every CAN frame into the log.
+        let frames = recorder
+            .channel::<record::messages::CanFrame>()
+            .map_err(|e| e.to_string())?;
+        let mut rx = master.frame_records();
+        let iface = match cfg.can.transport {
+            CanTransport::Slcan => "slcan".to_string(),
+            CanTransport::Socketcan => cfg.can.interface.clone().unwrap_or_default(),
+        };
+        tokio::spawn(async move {
+            while let Ok(f) = rx.recv().await {
+                let _ = frames.log(&record::messages::CanFrame {
+                    interface: iface.clone(),
+                    direction: match f.direction {
+                        crate::canopen::master::FrameDirection::Rx => {
+                            record::messages::Direction::Rx
+                        }
+                        crate::canopen::master::FrameDirection::Tx => {
+                            record::messages::Direction::Tx
+                        }
+                    },
+                    id: f.id,
+                    extended: f.extended,
+                    rtr: f.remote,
+                    dlc: f.data.len() as u8,
+                    data_hex: hex(&f.data),
+                });
+            }
+        });
+        let mut gcfg = devices::gimbal_config(cfg);
+        if sim {
+            // The settle dwell is simulated time too.
+            for a in [
+                &mut gcfg.ins_azimuth,
+                &mut gcfg.star_azimuth,
+                &mut gcfg.star_pitch,
+            ] {
+                a.settle_dwell_ms = ((a.settle_dwell_ms as f64 / scale).ceil() as u64).max(2);
+            }
+        }
+        let guard = Arc::new(Mutex::new(DriveGuard::new(master.clone(), &gcfg)));
+        self.drives = Some(guard.clone());
+        let mut g = guard.lock().await;
+        g.connect(gcfg).await.map_err(|e| format!("gimbal: {e}"))?;
+        let gimbal = g.gimbal().ok_or("gimbal: not connected")?;
+        for a in AxisId::ALL {
+            let ax = gimbal.axis(a);
+            self.drive_ids.push(serde_json::json!({
+                "axis": format!("{a:?}"),
+                "node_id": ax.node().get(),
+                "device_name": ax.device_name(),
+                "device_type": format!("0x{:08X}", ax.device_type()),
+                "identity": ax.identity(),
+                "drive_limits_deg": ax.drive_limits_deg(),
+            }));
+        }
+        drop(g);
+        let status = recorder
+            .channel::<record::messages::AxisStatus>()
+            .map_err(|e| e.to_string())?;
+        let fault = match (
+            cfg.sim.as_ref().and_then(|s| s.fault.as_ref()),
+            &self.devices,
+        ) {
+            (Some(f), Some(d)) => {
+                use crate::config::SimFaultKind as K;
+                let node = |axis: &Option<String>| match axis.as_deref() {
+                    Some("ins_azimuth") => cfg.axes.ins_azimuth.node_id,
+                    Some("star_azimuth") => cfg.axes.star_azimuth.node_id,
+                    _ => cfg.axes.star_pitch.node_id,
+                };
+                let pending = match f.kind {
+                    K::TheodoliteSilent => f
+                        .instrument
+                        .as_ref()
+                        .and_then(|i| d.theodolites.get(i))
+                        .map(|t| PendingFault::Theodolite(t.theodolite.clone())),
+                    K::DriveFault => Some(PendingFault::Drive(
+                        d.can.control.clone(),
+                        node(&f.axis),
+                        shaftcal_sim::canopen::Fault::Stall,
+                    )),
+                    K::HeartbeatLoss => Some(PendingFault::Drive(
+                        d.can.control.clone(),
+                        node(&f.axis),
+                        shaftcal_sim::canopen::Fault::HeartbeatStop(true),
+                    )),
+                };
+                pending.map(|p| (f.after_moves, p))
+            }
+            _ => None,
+        };
+        let motion = FaultInjection::new(GimbalMotion::new(guard, status), fault);
+        let operator = match &self.devices {
+            Some(d) => Operator::Simulated {
+                world: d.world.clone(),
+                instruments: d
+                    .theodolites
+                    .iter()
+                    .map(|(k, v)| (k.clone(), v.theodolite.clone()))
+                    .collect(),
+            },
+            None => Operator::Console(Box::new(console_prompt)),
+        };
+        let exchanges = recorder
+            .channel::<record::messages::TheodoliteExchange>()
+            .map_err(|e| e.to_string())?;
+        let angles = recorder
+            .channel::<record::messages::AngleMeasurement>()
+            .map_err(|e| e.to_string())?;
+        let events = recorder
+            .channel::<record::messages::ProcedureEvent>()
+            .map_err(|e| e.to_string())?;
+        let names: BTreeMap<String, String> = self
+            .identities
+            .iter()
+            .map(|(k, i)| (k.clone(), format!("{k} {} #{}", i.name, i.serial)))
+            .collect();
+        let record = Box::new(move |r: BenchRecord| -> Result<(), BenchError> {
+            let res = match r {
+                BenchRecord::Exchanges {
+                    instrument,
+                    exchanges: xs,
+                } => {
+                    let who = names.get(&instrument).cloned().unwrap_or(instrument);
+                    xs.iter()
+                        .try_for_each(|x| exchanges.log(&exchange_record(&who, x)))
+                }
+                BenchRecord::TwoFace {
+                    instrument,
+                    reading,
+                    ..
+                } => {
+                    let who = names.get(&instrument).cloned().unwrap_or(instrument);
+                    [&reading.face_one, &reading.face_two]
+                        .into_iter()
+                        .try_for_each(|a| angles.log(&angle_record(&who, a)))
+                }
+                BenchRecord::Operator(text) => events.log(&record::messages::ProcedureEvent {
+                    kind: record::messages::EventKind::Prompt,
+                    step: String::new(),
+                    step_index: 0,
+                    attempt: 1,
+                    text: Some(text),
+                    outcome: None,
+                }),
+            };
+            res.map_err(|e| BenchError::Record(e.to_string()))
+        });
+        self.bench = Some(HilBench::new(
+            clients,
+            cfg.stations.clone(),
+            operator,
+            motion,
+            record,
+        ));
+        Ok(())
+    }
+
+    pub(crate) fn instrument_records(&self) -> Vec<record::metadata::Instrument> {
+        let mut v: Vec<record::metadata::Instrument> = self
+            .identities
+            .iter()
+            .map(|(k, i)| record::metadata::Instrument {
+                role: format!("theodolite {k}"),
+                model: i.name.clone(),
+                serial: i.serial.to_string(),
+                firmware: i.firmware.as_ref().map(|f| format!("{f:?}")),
+                port: self.ports.get(k).cloned(),
+                calibration_due: None,
+            })
+            .collect();
+        for d in &self.drive_ids {
+            v.push(record::metadata::Instrument {
+                role: format!("drive {}", d["axis"].as_str().unwrap_or("")),
+                model: d["device_name"].as_str().unwrap_or("").to_string(),
+                serial: d["identity"].as_str().unwrap_or("").to_string(),
+                firmware: None,
+                port: Some(format!("CANopen node {}", d["node_id"])),
+                calibration_due: None,
+            });
+        }
+        v
+    }
+
+    pub(crate) fn identities_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "theodolites": self.identities,
+            "ports": self.ports,
+            "drives": self.drive_ids,
+        })
+    }
+
+    /// Watch every drive's link.
+    pub(crate) fn link_watch(&self) -> LinkWatch {
+        match (&self.master, &self.drives) {
+            (Some((m, _)), Some(g)) => match g.try_lock() {
+                Ok(g) => LinkWatch::new(m, g.nodes().iter().map(|(_, n, id)| (n.as_str(), *id))),
+                Err(_) => LinkWatch::none(),
+            },
+            _ => LinkWatch::none(),
+        }
+    }
+
+    /// Tear the drives down (see [`DriveGuard::teardown`]); nothing to do without a CAN master.
+    pub(crate) async fn teardown(&mut self) -> Option<TeardownReport> {
+        match &self.drives {
+            Some(g) => Some(g.lock().await.teardown().await),
+            None => None,
+        }
+    }
+
+    pub(crate) fn motion_time(&self) -> Duration {
+        self.bench
+            .as_ref()
+            .map_or(Duration::ZERO, |b| b.motion().inner().motion)
+    }
+
+    pub(crate) fn measuring(&self) -> Duration {
+        self.bench
+            .as_ref()
+            .map_or(Duration::ZERO, |b| b.measuring())
+    }
+
+    /// Stop the master and the simulated devices (after the teardown).
+    pub(crate) fn stop_devices(&mut self) {
+        self.bench = None;
+        self.drives = None;
+        if let Some((_, tasks)) = self.master.take() {
+            tasks.shutdown();
+        }
+        if let Some(d) = self.devices.take() {
+            d.stop();
+        }
+    }
+}

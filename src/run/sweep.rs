@@ -1,0 +1,224 @@
+//! `shaftcal sweep`: an ad-hoc recorded sweep of one axis with a face pair from the station's
+//! theodolite at each position; the log, a CSV of the readings and the teardown as in a run, and
+//! the same exit status (0 completed, 2 error, 3 aborted).
+
+use std::fmt::Write as _;
+
+use shaftcal_sim::bench::ShaftId;
+
+use super::record::{MeasurementRecord, to_record_outcome};
+use super::session::Session;
+use super::signals::Shutdown;
+use super::{RunError, catch_panics, new_run_folder};
+use crate::config::BenchConfig;
+use crate::procedure::bench::{Bench, BenchError, StationId, Target};
+use crate::procedure::measure::{Measurement, Role, Step};
+use crate::procedure::requirements::Outcome;
+use crate::record::{self, Recorder, RecorderOptions};
+
+/// The target a station autocollimates on in an ad-hoc sweep.
+fn station_target(s: StationId) -> Target {
+    use StationId as S;
+    use Target as T;
+    match s {
+        S::S1 => T::PPlusX,
+        S::S2 => T::C1PlusX,
+        S::S3 => T::C2PlusX,
+        S::S4 => T::C2PlusY,
+        S::S5 | S::S5r => T::C1PlusY,
+        S::S6 => T::PTop,
+        S::S7 => T::MTop,
+    }
+}
+
+/// What a sweep did.
+#[derive(Debug)]
+pub struct SweepSummary {
+    /// Completed (PASS), ERROR or ABORTED.
+    pub outcome: Outcome,
+    /// A printable summary.
+    pub text: String,
+}
+
+/// The sweep: see the module documentation.
+pub async fn ad_hoc_sweep(args: &crate::cli::SweepArgs) -> Result<SweepSummary, RunError> {
+    let mut shutdown = Shutdown::install().map_err(RunError::Signals)?;
+    let cfg = BenchConfig::from_file(&args.config)?;
+    let bad = |m: String| RunError::Io {
+        path: args.config.clone(),
+        source: std::io::Error::new(std::io::ErrorKind::InvalidInput, m),
+    };
+    let shaft = match args.axis.as_str() {
+        "ins_azimuth" => ShaftId::InsAzimuth,
+        "star_azimuth" => ShaftId::StarAzimuth,
+        "star_pitch" => ShaftId::StarPitch,
+        other => {
+            return Err(bad(format!(
+                "unknown axis `{other}`: use ins_azimuth, star_azimuth or star_pitch"
+            )));
+        }
+    };
+    let station = StationId::ALL
+        .into_iter()
+        .find(|s| s.key() == args.station)
+        .ok_or_else(|| bad(format!("unknown station `{}`", args.station)))?;
+    if !(args.step > 0.0) || !args.from.is_finite() || !args.to.is_finite() {
+        return Err(bad("--step must be > 0 and --from, --to finite".into()));
+    }
+    let axis = match shaft {
+        ShaftId::InsAzimuth => &cfg.axes.ins_azimuth,
+        ShaftId::StarAzimuth => &cfg.axes.star_azimuth,
+        ShaftId::StarPitch => &cfg.axes.star_pitch,
+    };
+    for v in [args.from, args.to] {
+        if v < axis.min_deg || v > axis.max_deg {
+            return Err(bad(format!(
+                "{v}° is outside the {} limits [{}, {}]: nothing was moved",
+                args.axis, axis.min_deg, axis.max_deg
+            )));
+        }
+    }
+    let n = ((args.to - args.from).abs() / args.step).floor() as usize;
+    let dir_sign = if args.to >= args.from { 1.0 } else { -1.0 };
+    let positions: Vec<f64> = (0..=n)
+        .map(|k| args.from + dir_sign * args.step * k as f64)
+        .collect();
+    let out_root = args.out.clone().unwrap_or_else(|| cfg.output_dir.clone());
+    let (_, dir) = new_run_folder(&out_root, &format!("sweep-{}", args.axis))?;
+    let recorder = Recorder::create(dir.join("sweep.mcap"), RecorderOptions::default())?;
+    let mut csv =
+        String::from("position_deg,actual_deg,hz_deg,zenith_deg,collimation_as,index_as\n");
+
+    // The fallible body, then the teardown whatever it did.
+    let mut session = Session::default();
+    let sweep = SweepPlan {
+        cfg: &cfg,
+        shaft,
+        station,
+        positions: &positions,
+    };
+    let body = sweep.body(&recorder, &mut session, &mut shutdown, &mut csv);
+    let result = catch_panics(body).await;
+    let teardown = session.teardown().await;
+    session.stop_devices();
+    std::fs::write(dir.join("sweep.csv"), &csv).map_err(|source| RunError::Io {
+        path: dir.clone(),
+        source,
+    })?;
+    let problems = teardown.as_ref().map_or(&[][..], |t| &t.problems[..]);
+    let outcome = match &result {
+        Ok(()) if problems.is_empty() => Outcome::Pass,
+        Err(s) => s.outcome(),
+        Ok(()) => Outcome::Error,
+    };
+    let mut reason = result.as_ref().err().map(ToString::to_string);
+    if reason.is_none() && !problems.is_empty() {
+        reason = Some(format!("teardown: {}", problems.join("; ")));
+    }
+    let finished = recorder.finish(&record::metadata::RunResult {
+        outcome: to_record_outcome(outcome),
+        reason: reason.clone(),
+        steps_passed: 0,
+        steps_failed: 0,
+    })?;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "sweep of {} from {} to {} step {} read at {}: {} positions",
+        args.axis,
+        args.from,
+        args.to,
+        args.step,
+        args.station,
+        csv.lines().count() - 1
+    );
+    if let Some(e) = &reason {
+        let _ = writeln!(s, "stopped: {e}");
+    }
+    if let Some(t) = &teardown {
+        let _ = writeln!(s, "teardown: {}", t.summary());
+    }
+    let _ = writeln!(
+        s,
+        "  {}\n  {}",
+        dir.join("sweep.csv").display(),
+        finished.path.display()
+    );
+    Ok(SweepSummary { outcome, text: s })
+}
+
+struct SweepPlan<'a> {
+    cfg: &'a BenchConfig,
+    shaft: ShaftId,
+    station: StationId,
+    positions: &'a [f64],
+}
+
+impl SweepPlan<'_> {
+    async fn body(
+        &self,
+        recorder: &Recorder,
+        session: &mut Session,
+        shutdown: &mut Shutdown,
+        csv: &mut String,
+    ) -> Result<(), BenchError> {
+        tokio::select! {
+            r = session.connect(self.cfg, recorder) => r.map_err(BenchError::Connect)?,
+            _ = shutdown.recv() => return Err(BenchError::Aborted),
+        }
+        let meas = recorder
+            .channel_on::<MeasurementRecord>(MeasurementRecord::TOPIC)
+            .map_err(|e| BenchError::Record(e.to_string()))?;
+        let mut links = session.link_watch();
+        let bench = session
+            .bench
+            .as_mut()
+            .ok_or_else(|| BenchError::Connect("the bench is not connected".into()))?;
+        let target = station_target(self.station);
+        for (k, &p) in self.positions.iter().enumerate() {
+            let step = async {
+                let actual = bench.move_shaft(self.shaft, p).await?;
+                let pairs = bench.sight(self.station, target, 1).await?;
+                Ok::<_, BenchError>((actual, pairs))
+            };
+            let (actual, pairs) = tokio::select! {
+                r = step => r?,
+                _ = shutdown.recv() => return Err(BenchError::Aborted),
+                lost = links.lost() => return Err(BenchError::LinkLost { axis: lost.axis, closed: lost.closed }),
+            };
+            let mut shafts_deg = [0.0; 3];
+            shafts_deg[match self.shaft {
+                ShaftId::InsAzimuth => 0,
+                ShaftId::StarAzimuth => 1,
+                ShaftId::StarPitch => 2,
+            }] = actual;
+            let m = Measurement {
+                step: Step::AdHoc,
+                role: Role::Sweep(k as u32),
+                station: self.station,
+                instrument: self
+                    .cfg
+                    .stations
+                    .get(self.station.key())
+                    .cloned()
+                    .unwrap_or_default(),
+                target,
+                shafts_deg,
+                index: k as u32,
+                pairs,
+            };
+            let red = m.reduced();
+            let _ = writeln!(
+                csv,
+                "{p},{actual},{},{},{},{}",
+                red.hz.to_degrees(),
+                red.zenith.to_degrees(),
+                red.collimation_term.to_degrees() * 3600.0,
+                red.index.to_degrees() * 3600.0
+            );
+            meas.log(&MeasurementRecord(m))
+                .map_err(|e| BenchError::Record(e.to_string()))?;
+        }
+        Ok(())
+    }
+}

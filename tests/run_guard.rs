@@ -1,0 +1,231 @@
+//! The run's safety structure against the simulated drives on the in-memory CAN bus, on virtual
+//! time: a half-finished connect disables the axes already enabled; a dropped guard disables the
+//! drives; a lost drive ends any wait (a move, an operator prompt) and nothing more is sent to it;
+//! no set-point goes to a drive that is not Operation Enabled; a panic in a step is caught so the
+//! teardown after it runs.
+
+mod can_support;
+
+use std::time::Duration;
+
+use can_support::{attach_drives, gimbal_config};
+use shaftcal::can::mem::MemBus;
+use shaftcal::canopen::master::{FrameDirection, FrameRecord, Master, MasterConfig};
+use shaftcal::gimbal::AxisId;
+use shaftcal::procedure::bench::BenchError;
+use shaftcal::run::guard::{DriveError, DriveGuard};
+use shaftcal::run::link::LinkWatch;
+use shaftcal_sim::bench::ShaftState;
+use shaftcal_sim::canopen::drive::PowerState;
+use shaftcal_sim::canopen::{BusConfig, DriveControl, Fault};
+use tokio::sync::broadcast;
+
+struct Rig {
+    master: Master,
+    drives: DriveControl,
+    guard: DriveGuard,
+    frames: broadcast::Receiver<FrameRecord>,
+}
+
+fn rig() -> Rig {
+    let bus = MemBus::default();
+    let drives = attach_drives(&bus, BusConfig::bench(1.0), ShaftState::default());
+    let (master, _tasks) = Master::start(bus.port(), MasterConfig::default());
+    let frames = master.frame_records();
+    let guard = DriveGuard::new(master.clone(), &gimbal_config());
+    Rig {
+        master,
+        drives,
+        guard,
+        frames,
+    }
+}
+
+async fn power(d: &DriveControl, node: u8) -> PowerState {
+    d.status(node).await.expect("drive running").power
+}
+
+fn links(r: &Rig) -> LinkWatch {
+    LinkWatch::new(
+        &r.master,
+        r.guard.nodes().iter().map(|(_, n, id)| (n.as_str(), *id)),
+    )
+}
+
+/// Frames the master sent to `node` (SDO requests 0x600 + node, RPDOs) since the last call.
+fn sent_to(frames: &mut broadcast::Receiver<FrameRecord>, node: u8) -> Vec<FrameRecord> {
+    let mut v = Vec::new();
+    while let Ok(f) = frames.try_recv() {
+        let id = f.id;
+        let to_node = id & 0x7F == u32::from(node) && (0x180..0x700).contains(&(id & !0x7F));
+        if f.direction == FrameDirection::Tx && to_node {
+            v.push(f);
+        }
+    }
+    v
+}
+
+#[tokio::test(start_paused = true)]
+async fn third_axis_failing_to_enable_leaves_the_first_two_disabled() {
+    let mut r = rig();
+    // The pitch drive is in Fault before the connect: its enable fails after the two azimuth
+    // drives were enabled.
+    r.drives.inject(3, Fault::DriveFault(0x7500)).await;
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    let err = r.guard.connect(gimbal_config()).await.unwrap_err();
+    assert!(err.to_string().contains("fault"), "{err}");
+    assert_eq!(power(&r.drives, 1).await, PowerState::OperationEnabled);
+    assert_eq!(power(&r.drives, 2).await, PowerState::OperationEnabled);
+    let rep = r.guard.teardown().await;
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    for n in [1, 2] {
+        assert_eq!(
+            power(&r.drives, n).await,
+            PowerState::SwitchOnDisabled,
+            "node {n}"
+        );
+    }
+    assert_eq!(rep.disabled.len(), 3, "{rep:?}");
+    assert!(!rep.parked);
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_guard_dropped_without_teardown_disables_the_drives() {
+    let mut r = rig();
+    r.guard.connect(gimbal_config()).await.unwrap();
+    for n in 1..=3 {
+        assert_eq!(power(&r.drives, n).await, PowerState::OperationEnabled);
+    }
+    drop(r.guard);
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    for n in 1..=3 {
+        assert_eq!(
+            power(&r.drives, n).await,
+            PowerState::SwitchOnDisabled,
+            "node {n}"
+        );
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_lost_drive_ends_an_unanswered_prompt_and_the_others_are_quick_stopped() {
+    let mut r = rig();
+    r.guard.connect(gimbal_config()).await.unwrap();
+    let mut links = links(&r);
+    r.drives.inject(2, Fault::Silence(true)).await;
+    // The operator never answers: only the link-lost signal can end this wait.
+    let lost = tokio::time::timeout(Duration::from_secs(5), async {
+        tokio::select! {
+            _ = std::future::pending::<()>() => unreachable!(),
+            l = links.lost() => l,
+        }
+    })
+    .await
+    .expect("the lost link ends the prompt");
+    assert_eq!(lost.axis, "star_azimuth");
+    assert!(!lost.closed);
+    let _ = sent_to(&mut r.frames, 2);
+    let rep = r.guard.teardown().await;
+    assert_eq!(rep.quick_stopped, ["ins_azimuth", "star_pitch"], "{rep:?}");
+    assert_eq!(rep.disabled, ["ins_azimuth", "star_pitch"], "{rep:?}");
+    assert_eq!(rep.skipped.len(), 1);
+    assert!(!rep.parked, "no parking with a drive lost");
+    assert!(
+        sent_to(&mut r.frames, 2).is_empty(),
+        "nothing is sent to the lost drive"
+    );
+    for n in [1, 3] {
+        assert_eq!(
+            power(&r.drives, n).await,
+            PowerState::SwitchOnDisabled,
+            "node {n}"
+        );
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_lost_drive_ends_a_move_of_another_axis() {
+    let mut r = rig();
+    r.guard.connect(gimbal_config()).await.unwrap();
+    let mut links = links(&r);
+    let drives = r.drives.clone();
+    tokio::spawn(async move {
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        drives.inject(3, Fault::HeartbeatStop(true)).await;
+    });
+    // A long move (about 4 s at 90°/s); the heartbeat of the pitch drive stops after 0.3 s.
+    let t0 = tokio::time::Instant::now();
+    let r2 = tokio::select! {
+        m = r.guard.move_axis(AxisId::InsAzimuth, 350.0) => Err(m.map(|_| ())),
+        l = links.lost() => Ok(l),
+    };
+    let lost = r2.expect("the link watch ends the move first");
+    assert_eq!(lost.axis, "star_pitch");
+    assert!(t0.elapsed() < Duration::from_secs(2), "{:?}", t0.elapsed());
+    let rep = r.guard.teardown().await;
+    assert!(
+        rep.quick_stopped.contains(&"ins_azimuth".to_string()),
+        "{rep:?}"
+    );
+}
+
+#[tokio::test(start_paused = true)]
+async fn no_set_point_goes_out_while_a_link_is_lost_or_to_a_drive_not_enabled() {
+    let mut r = rig();
+    r.guard.connect(gimbal_config()).await.unwrap();
+    // A faulted drive: no set-point.
+    r.drives.inject(3, Fault::DriveFault(0x7500)).await;
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let _ = sent_to(&mut r.frames, 3);
+    let e = r
+        .guard
+        .move_axis(AxisId::StarPitch, 10.0)
+        .await
+        .unwrap_err();
+    assert!(matches!(e, DriveError::NotEnabled { .. }), "{e}");
+    assert!(sent_to(&mut r.frames, 3).is_empty());
+    // A lost link anywhere: no set-point to any drive.
+    r.drives.inject(2, Fault::Silence(true)).await;
+    let mut links = links(&r);
+    links.lost().await;
+    let _ = sent_to(&mut r.frames, 1);
+    let e = r
+        .guard
+        .move_axis(AxisId::InsAzimuth, 10.0)
+        .await
+        .unwrap_err();
+    assert!(
+        matches!(e, DriveError::LinkLost { ref axis, closed: false } if axis == "star_azimuth"),
+        "{e}"
+    );
+    assert!(sent_to(&mut r.frames, 1).is_empty());
+    r.guard.teardown().await;
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_panic_in_a_step_is_caught_and_the_teardown_after_it_runs() {
+    let mut r = rig();
+    r.guard.connect(gimbal_config()).await.unwrap();
+    let body = async {
+        r.guard.move_axis(AxisId::StarPitch, 5.0).await.unwrap();
+        if r.guard.gimbal().is_some() {
+            panic!("a bug in a step");
+        }
+        Ok::<(), BenchError>(())
+    };
+    let stop = shaftcal::run::catch_panics(body).await.unwrap_err();
+    assert!(stop.to_string().contains("a bug in a step"), "{stop}");
+    assert_eq!(
+        stop.outcome(),
+        shaftcal::procedure::requirements::Outcome::Error
+    );
+    let rep = r.guard.teardown().await;
+    assert!(rep.parked && rep.problems.is_empty(), "{rep:?}");
+    for n in 1..=3 {
+        assert_eq!(
+            power(&r.drives, n).await,
+            PowerState::SwitchOnDisabled,
+            "node {n}"
+        );
+    }
+}
