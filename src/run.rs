@@ -22,7 +22,7 @@ use crate::procedure::acquire::{Acquisition, Progress};
 use crate::procedure::bench::BenchError;
 use crate::procedure::evaluate::{Evaluation, evaluate};
 use crate::procedure::measure::Measurement;
-use crate::procedure::report::{RunHeader, write_reports};
+use crate::procedure::report::{LogFile, RunHeader, StepClock, host_name, write_reports};
 use crate::procedure::requirements::Outcome;
 use crate::record::{self, Recorder, RecorderOptions};
 use crate::simbench::devices::{self, SimDevices};
@@ -259,6 +259,7 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
     })?;
 
     let mut measurements: Vec<Measurement> = Vec::new();
+    let mut clock = StepClock::default();
     if let (None, Some(bench)) = (&stop_reason, session.bench.as_mut()) {
         let progress = ProgressUi::new(opts.progress, opts.step_lines);
         let events = recorder.channel::<record::messages::ProcedureEvent>()?;
@@ -267,6 +268,7 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
         let recorder_ref = &recorder;
         let mut on_progress = |p: &Progress, m: Option<&Measurement>| {
             progress.update(p);
+            clock.observe(p);
             match p {
                 Progress::StepStart { step, .. } | Progress::StepEnd { step } => {
                     let start = matches!(p, Progress::StepStart { .. });
@@ -350,7 +352,7 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
     }
 
     let evaluation = evaluate(&cfg, &measurements, stopped);
-    let header = RunHeader {
+    let mut header = RunHeader {
         run_id,
         unit_model: cfg.unit.model.clone(),
         unit_serial: cfg.unit.serial.clone(),
@@ -365,16 +367,21 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
         config_path: config_path.display().to_string(),
         started_utc: started,
         finished_utc: utc_now(),
+        hostname: host_name(),
+        duration_s: t0.elapsed().as_secs_f64(),
+        step_durations: clock.durations(),
         instruments: session.identities_json(),
+        log: None,
         stop_reason: stop_reason.clone(),
     };
     log_results(&recorder, &evaluation);
-    let mut files = write_reports(&dir, &header, &evaluation, &measurements).map_err(|source| {
-        RunError::Io {
-            path: dir.clone(),
-            source,
-        }
-    })?;
+    let mut files =
+        write_reports(&dir, &header, &cfg, &evaluation, &measurements).map_err(|source| {
+            RunError::Io {
+                path: dir.clone(),
+                source,
+            }
+        })?;
     let motion = session.motion_time();
     let measuring = session
         .bench
@@ -397,7 +404,14 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
     };
     let mut verdict = evaluation.verdict;
     match recorder.finish(&result) {
-        Ok(f) => files.push(f.path.clone()),
+        Ok(f) => {
+            // The reports beside the finished log name it with its hash.
+            if let Ok(log) = LogFile::of(&f.path) {
+                header.log = Some(log);
+                let _ = write_reports(&dir, &header, &cfg, &evaluation, &measurements);
+            }
+            files.push(f.path.clone());
+        }
         Err(e) => {
             // The log could not be finished: the run cannot be signed off.
             verdict = Outcome::Error;

@@ -182,10 +182,14 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
         config_path: format!("{} (recorded)", run.display()),
         started_utc: String::new(),
         finished_utc: String::new(),
+        hostname: crate::procedure::report::host_name(),
+        duration_s: 0.0,
+        step_durations: Vec::new(),
         instruments: serde_json::Value::Null,
+        log: crate::procedure::report::LogFile::of(run).ok(),
         stop_reason: stopped.map(|o| format!("the recorded run ended {}", o.as_str())),
     };
-    let files = write_reports(&dir, &header, &e, &ms)?;
+    let files = write_reports(&dir, &header, &cfg, &e, &ms)?;
     for r in &e.requirements {
         println!("  {:<8} {:<34} {}", r.outcome.as_str(), r.id, r.detail);
     }

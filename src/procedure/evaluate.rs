@@ -357,7 +357,7 @@ pub fn evaluate(cfg: &BenchConfig, ms: &[Measurement], stopped: Option<Outcome>)
         _ => None,
     };
 
-    let requirements = requirements(
+    let mut requirements = requirements(
         cfg,
         stopped,
         &alignment,
@@ -368,6 +368,7 @@ pub fn evaluate(cfg: &BenchConfig, ms: &[Measurement], stopped: Option<Outcome>)
         return_to_zero_as,
         prediction.as_ref(),
     );
+    super::coverage::guard(cfg, ms, stopped, &mut requirements);
     let verdict = verdict(&requirements, stopped);
     Evaluation {
         alignment,

@@ -2,6 +2,7 @@
 
 pub mod acquire;
 pub mod bench;
+pub mod coverage;
 pub mod estimate;
 pub mod evaluate;
 pub mod measure;

@@ -1,0 +1,151 @@
+//! The reports' one notation: arcseconds as ″, degrees as °, Greek symbols for the model's
+//! quantities, a true minus sign, limits rounded.
+
+use crate::procedure::requirements::{Comparison, Requirement};
+
+/// A requirement's name in the reports' notation ("pitch-shaft tilt |(κ, i)|").
+pub fn display_name(name: &str) -> String {
+    // Longest words first, so that "theta" is not taken for "eta".
+    const WORDS: [(&str, &str); 16] = [
+        ("t_gamma", "t_γ"),
+        ("t_beta", "t_β"),
+        ("rho_x", "ρx"),
+        ("rho_y", "ρy"),
+        ("kappa", "κ"),
+        ("gamma", "γ"),
+        ("theta", "θ"),
+        ("beta", "β"),
+        ("sigmas", "σ"),
+        ("sigma", "σ"),
+        ("dH", "ΔH"),
+        (" deg", "°"),
+        ("CNS -> INS", "CNS → INS"),
+        ("INS -> CNS", "INS → CNS"),
+        ("->", "→"),
+        ("arcsec", "″"),
+    ];
+    let mut s = name.to_owned();
+    for (from, to) in WORDS {
+        s = s.replace(from, to);
+    }
+    s
+}
+
+/// The symbol of a unit: ″ for arcseconds, σ for sigmas, else the unit after a space.
+pub fn unit_suffix(unit: &str) -> String {
+    match unit {
+        "arcsec" | "as" => "″".into(),
+        "deg" => "°".into(),
+        "sigma" => " σ".into(),
+        "" => String::new(),
+        u => format!(" {u}"),
+    }
+}
+
+/// A signed number with a true minus sign.
+pub fn num(v: f64, decimals: usize) -> String {
+    if !v.is_finite() {
+        return "not finite".into();
+    }
+    let s = format!("{v:.decimals$}");
+    let zero = s
+        .trim_start_matches('-')
+        .chars()
+        .all(|c| c == '0' || c == '.');
+    if zero {
+        s.trim_start_matches('-').to_owned()
+    } else {
+        s.replace('-', "−")
+    }
+}
+
+/// A signed number with an explicit sign.
+pub fn signed(v: f64, decimals: usize) -> String {
+    let s = num(v, decimals);
+    if v > 0.0 && !s.chars().all(|c| c == '0' || c == '.') {
+        format!("+{s}")
+    } else {
+        s
+    }
+}
+
+/// A value with its unit: `45.30″`, `3.21 σ`.
+pub fn value(v: f64, unit: &str) -> String {
+    format!("{}{}", num(v, 2), unit_suffix(unit))
+}
+
+/// A limit rounded for print: at most two decimals, trailing zeros dropped (`30″`, `4.32 σ`).
+pub fn limit(v: f64, unit: &str) -> String {
+    let s = num(v, 2);
+    let s = if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_owned()
+    } else {
+        s
+    };
+    format!("{s}{}", unit_suffix(unit))
+}
+
+/// The limit in its comparison form: `|x| ≤ 20″`, `≤ 30″`. Unmeasured requirements show the
+/// same form as measured ones.
+pub fn limit_form(r: &Requirement) -> String {
+    match r.comparison {
+        Comparison::AbsAtMost => format!("|x| ≤ {}", limit(r.limit, &r.unit)),
+        Comparison::AtMost => format!("≤ {}", limit(r.limit, &r.unit)),
+    }
+}
+
+/// What was found beyond the limit: "45.30″ > 30″", "|−25.10″| > 20″".
+pub fn beyond(r: &Requirement) -> Option<String> {
+    let v = r.measured?;
+    Some(match r.comparison {
+        Comparison::AbsAtMost => format!("|{}| > {}", value(v, &r.unit), limit(r.limit, &r.unit)),
+        Comparison::AtMost => format!("{} > {}", value(v, &r.unit), limit(r.limit, &r.unit)),
+    })
+}
+
+/// A measured value with its 1σ, if known: `45.30″ ± 0.21″`.
+pub fn measured(r: &Requirement) -> Option<String> {
+    let v = r.measured?;
+    Some(match r.sigma {
+        Some(s) => format!("{} ± {}", value(v, &r.unit), value(s, &r.unit)),
+        None => value(v, &r.unit),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn notation() {
+        assert_eq!(
+            display_name("pitch-shaft tilt |(kappa, i)|"),
+            "pitch-shaft tilt |(κ, i)|"
+        );
+        assert_eq!(
+            display_name("repeat of dH, rho_x, rho_y: largest change"),
+            "repeat of ΔH, ρx, ρy: largest change"
+        );
+        assert_eq!(
+            display_name("pitch tilt at gamma 0 and 180 deg agree (sigmas of the difference)"),
+            "pitch tilt at γ 0 and 180° agree (σ of the difference)"
+        );
+        assert_eq!(limit(30.0, "arcsec"), "30″");
+        assert_eq!(limit(4.3219, "sigma"), "4.32 σ");
+        assert_eq!(limit(2.5, "arcsec"), "2.5″");
+        assert_eq!(num(-0.001, 2), "0.00");
+        assert_eq!(num(-1.5, 1), "−1.5");
+        assert_eq!(signed(1.5, 1), "+1.5");
+        let r = Requirement::measured(
+            "x",
+            "x",
+            "8",
+            45.3,
+            None,
+            Comparison::AtMost,
+            30.0,
+            "arcsec",
+        );
+        assert_eq!(beyond(&r).as_deref(), Some("45.30″ > 30″"));
+    }
+}
