@@ -34,7 +34,7 @@ use crate::procedure::acquire::{Acquisition, Progress};
 use crate::procedure::bench::BenchError;
 use crate::procedure::evaluate::{Evaluation, evaluate};
 use crate::procedure::measure::Measurement;
-use crate::procedure::report::{RunHeader, write_reports};
+use crate::procedure::report::{LogFile, RunHeader, StepClock, host_name, write_reports};
 use crate::procedure::requirements::Outcome;
 use crate::record::{Recorder, RecorderOptions};
 
@@ -134,6 +134,7 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
     // The fallible body, then the teardown, whatever the body did.
     let mut session = Session::default();
     let mut measurements: Vec<Measurement> = Vec::new();
+    let mut clock = StepClock::default();
     let body = body(
         &cfg,
         &recorder,
@@ -142,6 +143,7 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
         &opts,
         &operator_name,
         &mut measurements,
+        &mut clock,
     );
     let result = catch_panics(body).await;
     let teardown = session.teardown().await;
@@ -175,7 +177,7 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
     }
 
     let evaluation = evaluate(&cfg, &measurements, stopped);
-    let header = RunHeader {
+    let mut header = RunHeader {
         run_id,
         unit_model: cfg.unit.model.clone(),
         unit_serial: cfg.unit.serial.clone(),
@@ -190,16 +192,21 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
         config_path: config_path.display().to_string(),
         started_utc: started,
         finished_utc: utc_now(),
+        hostname: host_name(),
+        duration_s: t0.elapsed().as_secs_f64(),
+        step_durations: clock.durations(),
         instruments: session.identities_json(),
+        log: None,
         stop_reason: stop_reason.clone(),
     };
     log_results(&recorder, &evaluation);
-    let mut files = write_reports(&dir, &header, &evaluation, &measurements).map_err(|source| {
-        RunError::Io {
-            path: dir.clone(),
-            source,
-        }
-    })?;
+    let mut files =
+        write_reports(&dir, &header, &cfg, &evaluation, &measurements).map_err(|source| {
+            RunError::Io {
+                path: dir.clone(),
+                source,
+            }
+        })?;
     let motion = session.motion_time();
     let measuring = session.measuring();
     session.stop_devices();
@@ -219,7 +226,14 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
     };
     let mut verdict = evaluation.verdict;
     match recorder.finish(&result) {
-        Ok(f) => files.push(f.path.clone()),
+        Ok(f) => {
+            // The reports beside the finished log name it with its hash.
+            if let Ok(log) = LogFile::of(&f.path) {
+                header.log = Some(log);
+                let _ = write_reports(&dir, &header, &cfg, &evaluation, &measurements);
+            }
+            files.push(f.path.clone());
+        }
         Err(e) => {
             // The log could not be finished: the run cannot be signed off.
             verdict = Outcome::Error;
@@ -288,6 +302,7 @@ async fn body(
     opts: &RunOptions,
     operator_name: &str,
     measurements: &mut Vec<Measurement>,
+    clock: &mut StepClock,
 ) -> Result<(), BenchError> {
     tokio::select! {
         r = session.connect(cfg, recorder) => r.map_err(BenchError::Connect)?,
@@ -315,6 +330,7 @@ async fn body(
     let mut step_index = 0u32;
     let mut on_progress = |p: &Progress, m: Option<&Measurement>| {
         progress.update(p);
+        clock.observe(p);
         use crate::record::messages::{EventKind, ProcedureEvent};
         match p {
             Progress::StepStart { step, .. } | Progress::StepEnd { step } => {
