@@ -6,6 +6,7 @@
 //! says what to do.
 
 pub mod span;
+pub mod validate;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -334,6 +335,7 @@ pub struct Fixtures {
     /// Squareness σ_xy of the star cube C1, from its certificate.
     pub c1_squareness_as: f64,
     /// Tilt μ_M of mirror M relative to the star frame (mean of ≥ 16 liquid-horizon ties).
+    #[serde(deserialize_with = "validate::exact")]
     pub mirror_m_as: [f64; 2],
     /// Distance from S1 to the fore-aft target F, m.
     pub target_f_distance_m: f64,
@@ -420,14 +422,19 @@ impl Default for SimConfig {
 #[serde(default, deny_unknown_fields)]
 pub struct SimTruth {
     /// Initial INS-to-ship misalignment (φ_I, θ_I, ψ_I).
+    #[serde(deserialize_with = "validate::exact")]
     pub ins_misalignment_as: [f64; 3],
     /// INS azimuth-shaft tilt t_β.
+    #[serde(deserialize_with = "validate::exact")]
     pub eps_beta_as: [f64; 2],
     /// Star azimuth-shaft tilt t_γ.
+    #[serde(deserialize_with = "validate::exact")]
     pub eps_gamma_as: [f64; 2],
     /// Pitch-shaft tilt (κ, i).
+    #[serde(deserialize_with = "validate::exact")]
     pub eps_theta_as: [f64; 2],
     /// Gimbal-base offsets ρ_x, ρ_y [arcsec] and ΔH_z [deg].
+    #[serde(deserialize_with = "validate::exact")]
     pub calib: [f64; 3],
 }
 
@@ -552,6 +559,13 @@ impl BenchConfig {
 
     /// Check every value. On error: the dotted key and what to do.
     pub fn validate(&self) -> Result<(), (String, String)> {
+        validate::values(self)?;
+        self.validate_consistency()?;
+        validate::plan_within_limits(self)
+    }
+
+    /// Checks across values (stations, node ids, limits against the sweeps).
+    fn validate_consistency(&self) -> Result<(), (String, String)> {
         let err = |k: String, m: String| Err((k, m));
         if self.theodolites.is_empty() {
             return err(
