@@ -85,3 +85,16 @@ impl Bench for DirectSim {
         Ok(())
     }
 }
+
+/// The whole procedure on the direct simulation of `cfg`, evaluated: acquisition and evaluation
+/// in one blocking call (the direct simulation never waits, so a plain executor runs it). Used by
+/// the statistical tests and `examples/verdict_rates.rs`.
+pub fn run_direct(cfg: &BenchConfig) -> Result<crate::procedure::evaluate::Evaluation, BenchError> {
+    let mut bench = DirectSim::new(cfg);
+    let mut progress = |_: &_, _: Option<&_>| {};
+    let ms = futures::executor::block_on(async {
+        let mut acq = crate::procedure::acquire::Acquisition::new(&mut bench, cfg, &mut progress);
+        acq.run_all().await.map(|_| acq.measurements)
+    })?;
+    Ok(crate::procedure::evaluate::evaluate(cfg, &ms, None))
+}
