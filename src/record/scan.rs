@@ -3,16 +3,100 @@
 //! Unlike the crate's readers this scan knows the file offset of everything it finds, checks
 //! every CRC (chunks before any of their records are handed out, the data section, the summary
 //! section, attachments), and goes on past a damaged chunk or record whose length field is
-//! intact, so that `doctor` can list every problem and `recover` can keep what follows. It stops
-//! only where the framing itself is lost (a length running past the end of the file).
+//! intact, so that `doctor` can list every problem and `recover` can keep what follows. Where the
+//! framing itself is lost (a damaged length, a damaged start magic, garbage) it resynchronises:
+//! it looks for the next place where a record with a known opcode, a length that fits and a body
+//! that parses is followed by another such record, trying first the chunk, metadata and
+//! attachment offsets of the summary when the footer and summary are intact. A chunk that repeats
+//! an earlier one byte for byte is reported and its records are not delivered twice.
 //!
 //! Layout (MCAP spec): `Magic Header Data… DataEnd [Summary…] [SummaryOffset…] Footer Magic`;
 //! every record is `opcode: u8, length: u64 LE, body[length]`.
 
+use std::collections::HashMap;
+use std::fmt;
+
 use mcap::records::{ChunkHeader, Record, op};
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use serde::Serialize;
 
-use super::tools::{Diagnostic, Kind, Severity};
+/// How bad a diagnostic is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Severity {
+    /// The file is damaged, unfinished or inconsistent.
+    Error,
+    /// Legal but suspicious (e.g. log times going backwards, no result record).
+    Warning,
+}
+
+/// What a diagnostic is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+#[non_exhaustive]
+pub enum Kind {
+    /// The start or end magic is missing.
+    Magic,
+    /// The file ends early (an unfinished recording, or cut).
+    Truncated,
+    /// A chunk, data section, summary or attachment CRC does not match.
+    Crc,
+    /// A record is malformed or out of place.
+    Structure,
+    /// An index or the statistics disagree with the records.
+    Index,
+    /// Log times go backwards on a channel.
+    Order,
+    /// Records this project expects are missing or out of place.
+    Content,
+    /// A chunk that repeats an earlier one byte for byte (its records are used once).
+    Duplicate,
+}
+
+/// One finding of [`doctor`], or a reason why a scan stopped.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct Diagnostic {
+    /// Error or warning.
+    pub severity: Severity,
+    /// The category.
+    pub kind: Kind,
+    /// The file offset it concerns, if one.
+    pub offset: Option<u64>,
+    /// What is wrong, for people.
+    pub message: String,
+}
+
+impl Diagnostic {
+    pub(crate) fn new(
+        severity: Severity,
+        kind: Kind,
+        offset: Option<u64>,
+        message: String,
+    ) -> Self {
+        Self {
+            severity,
+            kind,
+            offset,
+            message,
+        }
+    }
+}
+
+impl fmt::Display for Diagnostic {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let severity = match self.severity {
+            Severity::Error => "error",
+            Severity::Warning => "warning",
+        };
+        write!(f, "{severity}: {}", self.message)?;
+        if let Some(offset) = self.offset
+            && !self.message.contains("byte")
+        {
+            write!(f, " (at byte {offset})")?;
+        }
+        Ok(())
+    }
+}
 
 /// Where a record was found.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -40,8 +124,14 @@ pub(crate) trait Visitor {
 pub(crate) struct End {
     /// Footer and end magic found.
     pub finished: bool,
-    /// The offset where the scan had to stop early (truncation or lost framing), if any.
+    /// The offset where the scan had to stop early (truncation or no record found after a
+    /// damage), if any.
     pub stopped_at: Option<u64>,
+    /// Bytes of the file that belong to records that passed their checks (duplicates included)
+    /// and to the magics: the rest could not be used.
+    pub used_bytes: u64,
+    /// Byte ranges skipped to resynchronise after a damage (offset, length).
+    pub skipped: Vec<(u64, u64)>,
 }
 
 const MAGIC: &[u8] = mcap::MAGIC;
@@ -122,25 +212,152 @@ fn kind_of(error: &ParseFailure) -> Kind {
     }
 }
 
+/// Known top-level opcodes (MCAP spec 0x01 … 0x0F).
+fn known(opcode: u8) -> bool {
+    (op::HEADER..=op::DATA_END).contains(&opcode)
+}
+
+/// Opcodes a record may have: the spec's and the user range 0x80 … 0xFF.
+fn legal(opcode: u8) -> bool {
+    known(opcode) || opcode >= 0x80
+}
+
+/// The record at `pos` has a known opcode and a length that fits in `buf`: its end.
+fn framed(buf: &[u8], pos: usize) -> Option<usize> {
+    let prefix = buf.get(pos..pos.checked_add(RECORD_PREFIX)?)?;
+    if !known(prefix[0]) {
+        return None;
+    }
+    let rlen = u64::from_le_bytes(prefix[1..].try_into().ok()?);
+    let available = (buf.len() - pos - RECORD_PREFIX) as u64;
+    (rlen <= available).then(|| pos + RECORD_PREFIX + rlen as usize)
+}
+
+/// A record plausibly starts at `pos`: framed, its body parses (a chunk's header), and it is
+/// followed by another framed record, the end magic, or the end of the file.
+fn plausible(buf: &[u8], pos: usize) -> bool {
+    let Some(end) = framed(buf, pos) else {
+        return false;
+    };
+    let follows = end == buf.len()
+        || framed(buf, end).is_some()
+        || buf.get(end..).is_some_and(|t| t.starts_with(MAGIC));
+    follows && parse(buf[pos], &buf[pos + RECORD_PREFIX..end]).is_ok()
+}
+
+/// Offsets the summary of `buf` lists (chunks, metadata, attachments), if its footer and summary
+/// can be read; sorted, for resynchronising after a damage.
+fn summary_hints(buf: &[u8]) -> Vec<u64> {
+    const FOOTER: usize = RECORD_PREFIX + 20;
+    let mut hints = Vec::new();
+    let Some(footer_pos) = buf.len().checked_sub(MAGIC.len() + FOOTER) else {
+        return hints;
+    };
+    if !buf.ends_with(MAGIC) || buf[footer_pos] != op::FOOTER {
+        return hints;
+    }
+    let Ok(Record::Footer(footer)) = parse(op::FOOTER, &buf[footer_pos + RECORD_PREFIX..][..20])
+    else {
+        return hints;
+    };
+    let Ok(mut pos) = usize::try_from(footer.summary_start) else {
+        return hints;
+    };
+    if pos == 0 || pos >= footer_pos {
+        return hints;
+    }
+    while let Some(end) = framed(buf, pos).filter(|&e| e <= footer_pos) {
+        match parse(buf[pos], &buf[pos + RECORD_PREFIX..end]) {
+            Ok(Record::ChunkIndex(c)) => hints.push(c.chunk_start_offset),
+            Ok(Record::MetadataIndex(m)) => hints.push(m.offset),
+            Ok(Record::AttachmentIndex(a)) => hints.push(a.offset),
+            Ok(_) => {}
+            Err(_) => break,
+        }
+        pos = end;
+    }
+    hints.sort_unstable();
+    hints.dedup();
+    hints
+}
+
+/// The next plausible record start at or after `from`: the first summary hint that checks out,
+/// or an earlier plausible position found byte by byte.
+fn resync(buf: &[u8], from: usize, hints: &[u64]) -> Option<usize> {
+    let hinted = hints
+        .iter()
+        .filter_map(|&h| usize::try_from(h).ok())
+        .filter(|&h| h >= from)
+        .find(|&h| plausible(buf, h));
+    let limit = hinted.unwrap_or(buf.len());
+    (from..limit).find(|&p| plausible(buf, p)).or(hinted)
+}
+
+/// The end of the chunk record at `pos` as its header gives it (its fields and compressed size),
+/// when that differs from `end` (its length field) and a record or the end follows there.
+fn chunk_extent(buf: &[u8], pos: usize, end: usize) -> Option<usize> {
+    let body = &buf[pos + RECORD_PREFIX..];
+    // start time, end time, uncompressed size, uncompressed CRC, compression (u32 + string),
+    // compressed size, records.
+    let clen = u32::from_le_bytes(body.get(28..32)?.try_into().ok()?) as usize;
+    let at = 32usize.checked_add(clen)?;
+    let size = u64::from_le_bytes(body.get(at..at + 8)?.try_into().ok()?);
+    let exact = (pos + RECORD_PREFIX)
+        .checked_add(at + 8)?
+        .checked_add(usize::try_from(size).ok()?)?;
+    if exact == end || exact > buf.len() {
+        return None;
+    }
+    let follows = exact == buf.len() || framed(buf, exact).is_some();
+    follows.then_some(exact)
+}
+
 /// Scans `buf` (a whole file) and reports to `visitor`.
 pub(crate) fn scan(buf: &[u8], visitor: &mut impl Visitor) -> End {
-    if buf.len() < MAGIC.len() || &buf[..MAGIC.len()] != MAGIC {
+    let mut end_state = End::default();
+    let hints = summary_hints(buf);
+    let mut data_crc = crc32fast::Hasher::new();
+    // After a resynchronisation the data CRC cannot match; the damage is already reported.
+    let mut data_crc_valid = true;
+    let mut pos = MAGIC.len();
+    if buf.starts_with(MAGIC) {
+        data_crc.update(&buf[..MAGIC.len()]);
+        end_state.used_bytes += MAGIC.len() as u64;
+    } else {
+        data_crc_valid = false;
+        let found = if plausible(buf, MAGIC.len()) {
+            Some(MAGIC.len())
+        } else {
+            resync(buf, 0, &hints)
+        };
         visitor.problem(diag(
             Kind::Magic,
             0,
-            "the file does not start with the MCAP magic".into(),
+            match found {
+                Some(_) => "the file does not start with the MCAP magic (damaged): reading the records after it".into(),
+                None => "the file does not start with the MCAP magic and holds no MCAP record: it is not an MCAP file".into(),
+            },
         ));
-        return End {
-            finished: false,
-            stopped_at: Some(0),
-        };
+        match found {
+            Some(p) => {
+                if p > MAGIC.len() {
+                    end_state.skipped.push((0, p as u64));
+                }
+                pos = p;
+            }
+            None => {
+                end_state.stopped_at = Some(0);
+                return end_state;
+            }
+        }
     }
-    let mut data_crc = crc32fast::Hasher::new();
-    data_crc.update(&buf[..MAGIC.len()]);
     // Set at DataEnd: the start of the summary section and its running CRC.
     let mut summary: Option<(usize, crc32fast::Hasher)> = None;
-    let mut pos = MAGIC.len();
     let mut first = true;
+    // Chunks seen, by (length, CRC of the whole record): the offset of the first copy.
+    let mut chunks_seen: HashMap<(usize, u32), usize> = HashMap::new();
+    // Message indexes that follow a dropped duplicate chunk are dropped with it.
+    let mut after_duplicate = false;
     loop {
         if pos == buf.len() {
             visitor.problem(diag(
@@ -155,10 +372,8 @@ pub(crate) fn scan(buf: &[u8], visitor: &mut impl Visitor) -> End {
                     }
                 ),
             ));
-            return End {
-                finished: false,
-                stopped_at: Some(pos as u64),
-            };
+            end_state.stopped_at = Some(pos as u64);
+            return end_state;
         }
         if buf.len() - pos < RECORD_PREFIX {
             visitor.problem(diag(
@@ -169,34 +384,99 @@ pub(crate) fn scan(buf: &[u8], visitor: &mut impl Visitor) -> End {
                     buf.len() - pos
                 ),
             ));
-            return End {
-                finished: false,
-                stopped_at: Some(pos as u64),
-            };
+            end_state.stopped_at = Some(pos as u64);
+            return end_state;
         }
         let opcode = buf[pos];
-        let rlen = u64::from_le_bytes(buf[pos + 1..pos + RECORD_PREFIX].try_into().unwrap());
+        let mut rlen = u64::from_le_bytes(buf[pos + 1..pos + RECORD_PREFIX].try_into().unwrap());
         let body_start = pos + RECORD_PREFIX;
         let available = (buf.len() - body_start) as u64;
-        if rlen > available {
-            let message = if opcode == op::CHUNK && rlen == u64::MAX {
+        if opcode == op::CHUNK
+            && rlen > available
+            && rlen != u64::MAX
+            && let Some(exact) = chunk_extent(buf, pos, usize::MAX)
+        {
+            visitor.problem(diag(
+                Kind::Structure,
+                pos as u64,
+                format!(
+                    "the chunk at byte {pos} declares {rlen} bytes, more than the file holds; its header's {} bytes are used",
+                    exact - body_start
+                ),
+            ));
+            data_crc_valid = false;
+            rlen = (exact - body_start) as u64;
+        }
+        if rlen > available || !legal(opcode) {
+            let unfinished = opcode == op::CHUNK && rlen == u64::MAX;
+            let message = if unfinished {
                 format!(
                     "unfinished chunk at byte {pos}: the writer stopped before closing it; its {} bytes to the end of the file are lost",
                     buf.len() - pos
                 )
+            } else if !legal(opcode) {
+                format!("invalid opcode {opcode:#04x} at byte {pos}: the framing is damaged")
             } else {
                 format!(
                     "{} record at byte {pos} declares {rlen} bytes but only {available} remain: the file is truncated or the length is damaged",
                     opcode_name(opcode)
                 )
             };
-            visitor.problem(diag(Kind::Truncated, pos as u64, message));
-            return End {
-                finished: false,
-                stopped_at: Some(pos as u64),
+            let kind = if legal(opcode) {
+                Kind::Truncated
+            } else {
+                Kind::Structure
             };
+            if opcode == op::CHUNK {
+                // A chunk whose extent is unknown: its message indexes, if found, count its loss.
+                visitor.chunk(pos as u64, 0, None, false);
+            }
+            match (!unfinished)
+                .then(|| resync(buf, pos + 1, &hints))
+                .flatten()
+            {
+                Some(next) => {
+                    visitor.problem(diag(
+                        if kind == Kind::Truncated {
+                            Kind::Structure
+                        } else {
+                            kind
+                        },
+                        pos as u64,
+                        format!(
+                            "{message}; resynchronised at byte {next} ({} bytes skipped)",
+                            next - pos
+                        ),
+                    ));
+                    end_state.skipped.push((pos as u64, (next - pos) as u64));
+                    data_crc_valid = false;
+                    after_duplicate = false;
+                    pos = next;
+                    continue;
+                }
+                None => {
+                    visitor.problem(diag(kind, pos as u64, message));
+                    end_state.stopped_at = Some(pos as u64);
+                    return end_state;
+                }
+            }
         }
-        let end = body_start + rlen as usize;
+        let mut end = body_start + rlen as usize;
+        if opcode == op::CHUNK
+            && let Some(exact) = chunk_extent(buf, pos, end)
+            && exact != end
+        {
+            visitor.problem(diag(
+                Kind::Structure,
+                pos as u64,
+                format!(
+                    "the chunk at byte {pos} declares {rlen} bytes, its header {} bytes: the length is damaged, the header's is used",
+                    exact - body_start
+                ),
+            ));
+            data_crc_valid = false;
+            end = exact;
+        }
         let body = &buf[body_start..end];
         let loc = Loc {
             offset: pos as u64,
@@ -213,6 +493,10 @@ pub(crate) fn scan(buf: &[u8], visitor: &mut impl Visitor) -> End {
                 ));
             }
         }
+        if opcode != op::MESSAGE_INDEX {
+            after_duplicate = false;
+        }
+        let mut verified = true;
         match opcode {
             op::DATA_END => {
                 let calculated = data_crc.clone().finalize();
@@ -225,7 +509,10 @@ pub(crate) fn scan(buf: &[u8], visitor: &mut impl Visitor) -> End {
                 }
                 match parse(opcode, body) {
                     Ok(Record::DataEnd(d)) => {
-                        if d.data_section_crc != 0 && d.data_section_crc != calculated {
+                        if data_crc_valid
+                            && d.data_section_crc != 0
+                            && d.data_section_crc != calculated
+                        {
                             visitor.problem(diag(
                                 Kind::Crc,
                                 pos as u64,
@@ -237,41 +524,46 @@ pub(crate) fn scan(buf: &[u8], visitor: &mut impl Visitor) -> End {
                         }
                         visitor.record(loc, Record::DataEnd(d));
                     }
-                    Ok(_) | Err(_) => visitor.problem(diag(
-                        Kind::Structure,
-                        pos as u64,
-                        "a DataEnd record that cannot be parsed".into(),
-                    )),
+                    Ok(_) | Err(_) => {
+                        verified = false;
+                        visitor.problem(diag(
+                            Kind::Structure,
+                            pos as u64,
+                            "a DataEnd record that cannot be parsed".into(),
+                        ))
+                    }
                 }
                 summary = Some((end, crc32fast::Hasher::new()));
             }
             op::FOOTER => {
-                let Some((summary_start, mut hasher)) = summary.take() else {
-                    visitor.problem(diag(
-                        Kind::Structure,
-                        pos as u64,
-                        "a Footer without a DataEnd record before it".into(),
-                    ));
-                    return End {
-                        finished: false,
-                        stopped_at: Some(pos as u64),
-                    };
+                let (summary_start, hasher) = match summary.take() {
+                    Some(s) => (s.0, Some(s.1)),
+                    None => {
+                        visitor.problem(diag(
+                            Kind::Structure,
+                            pos as u64,
+                            "a Footer without a DataEnd record before it".into(),
+                        ));
+                        (pos, None)
+                    }
                 };
                 match parse(opcode, body) {
                     Ok(Record::Footer(footer)) => {
                         // The summary CRC covers the summary section and the footer up to, not
                         // including, its own CRC field (opcode, length and two u64 offsets).
-                        hasher.update(&buf[pos..body_start + 16]);
-                        let calculated = hasher.finalize();
-                        if footer.summary_crc != 0 && footer.summary_crc != calculated {
-                            visitor.problem(diag(
-                                Kind::Crc,
-                                pos as u64,
-                                format!(
-                                    "summary section CRC mismatch: recorded {:08x}, computed {calculated:08x}",
-                                    footer.summary_crc
-                                ),
-                            ));
+                        if let Some(mut hasher) = hasher {
+                            hasher.update(&buf[pos..(body_start + 16).min(end)]);
+                            let calculated = hasher.finalize();
+                            if footer.summary_crc != 0 && footer.summary_crc != calculated {
+                                visitor.problem(diag(
+                                    Kind::Crc,
+                                    pos as u64,
+                                    format!(
+                                        "summary section CRC mismatch: recorded {:08x}, computed {calculated:08x}",
+                                        footer.summary_crc
+                                    ),
+                                ));
+                            }
                         }
                         let has_summary = summary_start < pos;
                         let expected = if has_summary { summary_start as u64 } else { 0 };
@@ -292,6 +584,7 @@ pub(crate) fn scan(buf: &[u8], visitor: &mut impl Visitor) -> End {
                             },
                             Record::Footer(footer),
                         );
+                        end_state.used_bytes += (end - pos) as u64;
                     }
                     Ok(_) | Err(_) => visitor.problem(diag(
                         Kind::Structure,
@@ -306,11 +599,9 @@ pub(crate) fn scan(buf: &[u8], visitor: &mut impl Visitor) -> End {
                         end as u64,
                         "the footer is not followed by the MCAP magic".into(),
                     ));
-                    return End {
-                        finished: false,
-                        stopped_at: None,
-                    };
+                    return end_state;
                 }
+                end_state.used_bytes += MAGIC.len() as u64;
                 if tail.len() > MAGIC.len() {
                     visitor.problem(diag(
                         Kind::Structure,
@@ -318,10 +609,8 @@ pub(crate) fn scan(buf: &[u8], visitor: &mut impl Visitor) -> End {
                         format!("{} bytes after the end magic", tail.len() - MAGIC.len()),
                     ));
                 }
-                return End {
-                    finished: true,
-                    stopped_at: None,
-                };
+                end_state.finished = true;
+                return end_state;
             }
             op::CHUNK => {
                 if summary.is_some() {
@@ -331,16 +620,40 @@ pub(crate) fn scan(buf: &[u8], visitor: &mut impl Visitor) -> End {
                         "a Chunk in the summary section".into(),
                     ));
                 }
-                scan_chunk(pos as u64, &buf[pos..end], visitor);
+                let record = &buf[pos..end];
+                let key = (record.len(), crc32fast::hash(record));
+                match chunks_seen.get(&key) {
+                    Some(&original) if buf[original..original + key.0] == *record => {
+                        visitor.problem(diag(
+                            Kind::Duplicate,
+                            pos as u64,
+                            format!(
+                                "the chunk at byte {pos} repeats the chunk at byte {original}: its records are not used twice"
+                            ),
+                        ));
+                        after_duplicate = true;
+                    }
+                    _ => {
+                        chunks_seen.insert(key, pos);
+                        verified = scan_chunk(pos as u64, record, visitor);
+                    }
+                }
             }
+            op::MESSAGE_INDEX if after_duplicate => {}
             _ => match parse(opcode, body) {
                 Ok(record) => visitor.record(loc, record),
-                Err(e) => visitor.problem(diag(
-                    kind_of(&e),
-                    pos as u64,
-                    format!("{} record at byte {pos}: {e}", opcode_name(opcode)),
-                )),
+                Err(e) => {
+                    verified = false;
+                    visitor.problem(diag(
+                        kind_of(&e),
+                        pos as u64,
+                        format!("{} record at byte {pos}: {e}", opcode_name(opcode)),
+                    ))
+                }
             },
+        }
+        if verified {
+            end_state.used_bytes += (end - pos) as u64;
         }
         // DataEnd itself is outside both CRCs.
         if opcode != op::DATA_END {
@@ -349,18 +662,37 @@ pub(crate) fn scan(buf: &[u8], visitor: &mut impl Visitor) -> End {
                 None => data_crc.update(&buf[pos..end]),
             }
         }
+        // A record's length may be damaged: go on after it only if a record follows there, else
+        // look for the next one from just after its start.
+        if end != buf.len()
+            && !buf[end..].starts_with(MAGIC)
+            && framed(buf, end).is_none()
+            && let Some(next) = resync(buf, pos + 1, &hints)
+            && next < end
+        {
+            visitor.problem(diag(
+                Kind::Structure,
+                pos as u64,
+                format!(
+                    "the {} record at byte {pos} is not followed by a record (a damaged length?): resynchronised at byte {next}",
+                    opcode_name(opcode)
+                ),
+            ));
+            data_crc_valid = false;
+            pos = next;
+            continue;
+        }
         pos = end;
     }
 }
 
-/// Decodes a chunk completely and checks its CRC before handing out any of its records.
 /// Decodes a chunk completely and checks its CRC before handing out any of its records.
 ///
 /// The chunk record (`record`, opcode and length included) goes through the crate's sans-io
 /// reader on its own, with the CRC checked on the whole decompressed content before any record
 /// is parsed, and with a length limit: a damaged chunk must not make the parser allocate
 /// whatever size a flipped byte declares.
-fn scan_chunk(offset: u64, record: &[u8], visitor: &mut impl Visitor) {
+fn scan_chunk(offset: u64, record: &[u8], visitor: &mut impl Visitor) -> bool {
     let length = record.len() as u64;
     let header = match parse(op::CHUNK, &record[RECORD_PREFIX..]) {
         Ok(Record::Chunk { header, .. }) => Some(header),
@@ -401,6 +733,7 @@ fn scan_chunk(offset: u64, record: &[u8], visitor: &mut impl Visitor) {
                 visitor.record(loc, record);
             }
             visitor.chunk(offset, length, Some(&header), true);
+            true
         }
         (Ok(_), None) => {
             visitor.problem(diag(
@@ -409,6 +742,7 @@ fn scan_chunk(offset: u64, record: &[u8], visitor: &mut impl Visitor) {
                 format!("the chunk at byte {offset} has a damaged header"),
             ));
             visitor.chunk(offset, length, None, false);
+            false
         }
         (Err(e), header) => {
             visitor.problem(diag(
@@ -417,6 +751,7 @@ fn scan_chunk(offset: u64, record: &[u8], visitor: &mut impl Visitor) {
                 format!("the chunk at byte {offset} ({length} bytes) is damaged: {e}"),
             ));
             visitor.chunk(offset, length, header.as_ref(), false);
+            false
         }
     }
 }

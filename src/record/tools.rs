@@ -16,79 +16,9 @@ use mcap::records::{
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
+pub use super::scan::{Diagnostic, Kind, Severity};
 use super::scan::{End, Loc, Visitor, scan};
 use super::{RecordError, part_path};
-
-/// How bad a diagnostic is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Severity {
-    /// The file is damaged, unfinished or inconsistent.
-    Error,
-    /// Legal but suspicious (e.g. log times going backwards, no result record).
-    Warning,
-}
-
-/// What a diagnostic is about.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
-#[serde(rename_all = "snake_case")]
-#[non_exhaustive]
-pub enum Kind {
-    /// The start or end magic is missing.
-    Magic,
-    /// The file ends early (an unfinished recording, or cut).
-    Truncated,
-    /// A chunk, data section, summary or attachment CRC does not match.
-    Crc,
-    /// A record is malformed or out of place.
-    Structure,
-    /// An index or the statistics disagree with the records.
-    Index,
-    /// Log times go backwards on a channel.
-    Order,
-    /// Records this project expects are missing or out of place.
-    Content,
-}
-
-/// One finding of [`doctor`], or a reason why a scan stopped.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
-pub struct Diagnostic {
-    /// Error or warning.
-    pub severity: Severity,
-    /// The category.
-    pub kind: Kind,
-    /// The file offset it concerns, if one.
-    pub offset: Option<u64>,
-    /// What is wrong, for people.
-    pub message: String,
-}
-
-impl Diagnostic {
-    fn new(severity: Severity, kind: Kind, offset: Option<u64>, message: String) -> Self {
-        Self {
-            severity,
-            kind,
-            offset,
-            message,
-        }
-    }
-}
-
-impl fmt::Display for Diagnostic {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let severity = match self.severity {
-            Severity::Error => "error",
-            Severity::Warning => "warning",
-        };
-        write!(f, "{severity}: {}", self.message)?;
-        if let Some(offset) = self.offset
-            && !self.message.contains("byte")
-        {
-            write!(f, " (at byte {offset})")?;
-        }
-        Ok(())
-    }
-}
 
 fn read_file(path: &Path) -> Result<Vec<u8>, RecordError> {
     std::fs::read(path).map_err(|source| RecordError::Read {
@@ -463,6 +393,15 @@ pub fn info(path: impl AsRef<Path>) -> Result<Info, RecordError> {
     let path = path.as_ref();
     let buf = read_file(path)?;
     let cat = Catalog::of(&buf);
+    if cat.end.stopped_at == Some(0) {
+        return Err(RecordError::Read {
+            path: path.to_owned(),
+            source: std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                "not an MCAP file: no MCAP magic and no MCAP record in it",
+            ),
+        });
+    }
     let channels = cat
         .channels
         .values()
@@ -1060,14 +999,15 @@ pub fn recover(
     std::fs::rename(&part, output).map_err(RecordError::Write)?;
 
     let damaged: Vec<&ChunkSeen> = catalog.chunks.iter().filter(|c| !c.ok).collect();
-    let mut bytes_lost: u64 = damaged.iter().map(|c| c.length).sum();
-    let mut lost_count_unknown = damaged.iter().any(|c| c.indexed.is_empty());
-    let mut messages_lost_known: u64 =
+    // Every byte not in a record that passed its checks (nor a magic) is lost.
+    let bytes_lost = buf.len() as u64 - catalog.end.used_bytes.min(buf.len() as u64);
+    let mut lost_count_unknown =
+        damaged.iter().any(|c| c.indexed.is_empty()) || !catalog.end.skipped.is_empty();
+    let messages_lost_known: u64 =
         damaged.iter().flat_map(|c| c.indexed.values()).sum::<u64>() + sink.orphans;
+    let mut messages_lost_known = messages_lost_known;
     if let Some(stopped) = catalog.end.stopped_at {
-        let tail = buf.len() as u64 - stopped;
-        bytes_lost += tail;
-        lost_count_unknown |= tail > 0;
+        lost_count_unknown |= buf.len() as u64 > stopped;
     }
     if catalog.problems.iter().any(|d| d.kind == Kind::Structure) {
         // A record that could not be parsed may have been a message.
