@@ -28,6 +28,65 @@ pub enum DocumentError {
         "the document has no `cases` array: expected {{\"cases\": [{{\"id\": ..., \"function\": ..., \"inputs\": {{...}}}}]}}"
     )]
     NoCases,
+    /// Larger than the interface accepts.
+    #[error("the {what} is too large: {got} {unit}, at most {max}")]
+    TooLarge {
+        /// What.
+        what: &'static str,
+        /// Its size.
+        got: usize,
+        /// The bound.
+        max: usize,
+        /// Of what.
+        unit: &'static str,
+    },
+}
+
+/// An estimate of the work of one case, for [`MAX_WORK`] (0 for malformed cases: they are
+/// answered with their error).
+fn work_of(case: &Value) -> u64 {
+    let inputs = case.get("inputs");
+    let field = |k: &str| inputs.and_then(|i| i.get(k));
+    let len = |k: &str| field(k).and_then(Value::as_array).map_or(0, Vec::len) as u64;
+    match case.get("function").and_then(Value::as_str) {
+        Some("paper_sweep_summary") => field("n")
+            .and_then(Value::as_u64)
+            .unwrap_or(0)
+            .min(MAX_SWEEP_POSES as u64 + 1),
+        Some("fit_azimuth_tilt") => {
+            let h = field("n_harmonics")
+                .and_then(Value::as_u64)
+                .unwrap_or(1)
+                .min(u64::from(MAX_HARMONICS) + 1);
+            let p = 2 + 2 * h + 4;
+            len("readings_as").saturating_mul(2 * p * p)
+        }
+        Some("fit_pitch_axis") => len("thetas_deg").saturating_mul(25),
+        _ => 1,
+    }
+}
+
+/// A number of the answer that is not finite (NaN or infinite: the inputs are out of range) is
+/// an error of the case, never a `null`.
+fn finite_outputs(v: &Value, path: &str, nullable: &[&str]) -> Result<(), String> {
+    match v {
+        Value::Null if !nullable.contains(&path) => Err(format!(
+            "outputs.{path}: the result is not a finite number (the inputs are out of the model's range)"
+        )),
+        Value::Array(a) => a
+            .iter()
+            .enumerate()
+            .try_for_each(|(i, x)| finite_outputs(x, &format!("{path}.{i}"), nullable)),
+        Value::Object(o) => o.iter().try_for_each(|(k, x)| {
+            let p = if path.is_empty() {
+                k.clone()
+            } else {
+                format!("{path}.{k}")
+            };
+            finite_outputs(x, &p, nullable)
+        }),
+        _ => Ok(()),
+    }
 }
 
 /// The evaluated document and whether any case failed.
@@ -39,13 +98,54 @@ pub struct EvalOutcome {
     pub failed: usize,
 }
 
+/// The largest document accepted, bytes.
+pub const MAX_DOCUMENT_BYTES: usize = 16 << 20;
+/// The most cases in one document.
+pub const MAX_CASES: usize = 10_000;
+/// The most poses of a `paper_sweep_summary` (`n`).
+pub const MAX_SWEEP_POSES: usize = 100_000;
+/// The most readings of one fit.
+pub const MAX_READINGS: usize = 20_000;
+/// The highest harmonic order of an azimuth fit (`n_harmonics`, and the `sim.harmonics_as`
+/// orders).
+pub const MAX_HARMONICS: u32 = 32;
+/// The most work one document may ask for, in units of one model evaluation (a pose of a sweep,
+/// or a reading times the squared number of fit parameters): beyond it the document is refused
+/// before anything is computed rather than left to run for minutes.
+pub const MAX_WORK: u64 = 200_000_000;
+
 /// Evaluate a whole document.
 pub fn eval_document(text: &str) -> Result<EvalOutcome, DocumentError> {
+    if text.len() > MAX_DOCUMENT_BYTES {
+        return Err(DocumentError::TooLarge {
+            what: "document",
+            got: text.len(),
+            max: MAX_DOCUMENT_BYTES,
+            unit: "bytes",
+        });
+    }
     let doc: Value = serde_json::from_str(text)?;
     let cases = doc
         .get("cases")
         .and_then(Value::as_array)
         .ok_or(DocumentError::NoCases)?;
+    if cases.len() > MAX_CASES {
+        return Err(DocumentError::TooLarge {
+            what: "document",
+            got: cases.len(),
+            max: MAX_CASES,
+            unit: "cases",
+        });
+    }
+    let work: u64 = cases.iter().map(work_of).fold(0, u64::saturating_add);
+    if work > MAX_WORK {
+        return Err(DocumentError::TooLarge {
+            what: "document's computation",
+            got: usize::try_from(work).unwrap_or(usize::MAX),
+            max: usize::try_from(MAX_WORK).unwrap_or(usize::MAX),
+            unit: "units of work (split it into several documents)",
+        });
+    }
     let mut failed = 0;
     let out: Vec<Value> = cases
         .iter()
@@ -54,7 +154,11 @@ pub fn eval_document(text: &str) -> Result<EvalOutcome, DocumentError> {
             let id = case.get("id").cloned().unwrap_or(Value::Null);
             let mut obj = Map::new();
             obj.insert("id".into(), id);
-            match eval_case(case, k) {
+            let answer = eval_case(case, k).and_then(|v| {
+                // `v_as` of a pitch fit is null when one face only was measured.
+                finite_outputs(&v, "", &["v_as"]).map(|()| v)
+            });
+            match answer {
                 Ok(outputs) => {
                     obj.insert("outputs".into(), outputs);
                 }
@@ -189,8 +293,14 @@ fn eval_case(case: &Value, index: usize) -> Result<Value, String> {
                 carrier_deg: [f64; 3],
             }
             let i: In = inputs(case)?;
-            if i.n < 2 {
-                return Err(format!("inputs.n: is {}, must be at least 2", i.n));
+            if i.n < 2 || i.n > MAX_SWEEP_POSES {
+                return Err(format!(
+                    "inputs.n: is {}, must be 2 … {MAX_SWEEP_POSES}",
+                    i.n
+                ));
+            }
+            if !i.turns_scale.is_finite() {
+                return Err("inputs.turns_scale: must be a finite number".into());
             }
             let chain = Chain::new(&i.params.to_rad(), &Carrier::from_deg(i.carrier_deg));
             let schedule = Schedule {
@@ -260,15 +370,35 @@ fn fit_azimuth_case(case: &Value) -> Result<Value, String> {
         1
     }
     let i: In = inputs(case)?;
+    if i.n_harmonics > MAX_HARMONICS {
+        return Err(format!(
+            "inputs.n_harmonics: is {}, at most {MAX_HARMONICS}",
+            i.n_harmonics
+        ));
+    }
+    for (key, n) in [
+        ("angles_deg", i.angles_deg.len()),
+        ("readings_as", i.readings_as.len()),
+    ] {
+        if n > MAX_READINGS {
+            return Err(format!("inputs.{key}: {n} values, at most {MAX_READINGS}"));
+        }
+    }
     let angles: Vec<f64> = i.angles_deg.iter().map(|a| a.to_radians()).collect();
     let sim_readings = match &i.sim {
         None => None,
         Some(sim) => {
             let mut harmonics = Vec::new();
             for (k, v) in &sim.harmonics_as {
-                let order: u32 = k.parse().ok().filter(|k| *k >= 2).ok_or_else(|| {
-                    format!("inputs.sim.harmonics_as: key `{k}` must be a harmonic order ≥ 2")
-                })?;
+                let order: u32 = k
+                    .parse()
+                    .ok()
+                    .filter(|k| (2..=MAX_HARMONICS).contains(k))
+                    .ok_or_else(|| {
+                        format!(
+                            "inputs.sim.harmonics_as: key `{k}` must be a harmonic order 2 … {MAX_HARMONICS}"
+                        )
+                    })?;
                 harmonics.push((order, v.map(as_to_rad)));
             }
             let truth = AzimuthMirrorTruth {
@@ -329,6 +459,12 @@ fn fit_pitch_case(case: &Value) -> Result<Value, String> {
         sim: Option<Sim>,
     }
     let i: In = inputs(case)?;
+    if i.thetas_deg.len() > MAX_READINGS {
+        return Err(format!(
+            "inputs.thetas_deg: {} values, at most {MAX_READINGS}",
+            i.thetas_deg.len()
+        ));
+    }
     let thetas: Vec<f64> = i.thetas_deg.iter().map(|a| a.to_radians()).collect();
     let sim_readings = i.sim.as_ref().map(|s| {
         let truth = PitchAxisTruth {
@@ -440,5 +576,70 @@ mod tests {
         assert!(o["v_as"].is_null());
         assert_eq!(o["sim_az_readings_deg"].as_array().unwrap().len(), 5);
         assert_eq!(o["sigma_unit"].as_array().unwrap().len(), 3);
+    }
+
+    fn error_of(doc: &str) -> String {
+        let out = eval_document(doc).unwrap();
+        assert_eq!(out.failed, 1, "{}", out.document);
+        out.document["cases"][0]["error"]
+            .as_str()
+            .unwrap()
+            .to_string()
+    }
+
+    /// The hostile documents of issue 12 get a clear error, not a panic, an abort, an
+    /// exhausted memory, a computation of minutes or a `null`.
+    #[test]
+    fn hostile_sizes_are_refused() {
+        let params = r#""params": {}"#;
+        for n in ["18446744073709551615", "1000000000000", "100001"] {
+            let e = error_of(&format!(
+                r#"{{"cases": [{{"id": 1, "function": "paper_sweep_summary", "inputs": {{{params}, "n": {n}, "turns_scale": 1}}}}]}}"#
+            ));
+            assert!(e.contains("inputs.n"), "{e}");
+        }
+        let e = error_of(
+            r#"{"cases": [{"id": 1, "function": "fit_azimuth_tilt", "inputs": {"angles_deg": [0, 90, 180, 270], "readings_as": [[0, 0], [0, 0], [0, 0], [0, 0]], "n_harmonics": 4294967295}}]}"#,
+        );
+        assert!(e.contains("n_harmonics"), "{e}");
+        let e = error_of(
+            r#"{"cases": [{"id": 1, "function": "fit_azimuth_tilt", "inputs": {"angles_deg": [0, 90, 180, 270], "readings_as": [[0, 0], [0, 0], [0, 0], [0, 0]], "sim": {"harmonics_as": {"4294967295": [1, 1, 1, 1]}}}}]}"#,
+        );
+        assert!(e.contains("harmonic order"), "{e}");
+        // Many big fits in one document: refused before anything is computed.
+        let readings: Vec<String> = (0..MAX_READINGS).map(|_| "[0.5, 0.25]".into()).collect();
+        let angles: Vec<String> = (0..MAX_READINGS)
+            .map(|k| format!("{}", k as f64 * 0.01))
+            .collect();
+        let case = format!(
+            r#"{{"function": "fit_azimuth_tilt", "inputs": {{"angles_deg": [{}], "readings_as": [{}], "n_harmonics": 32}}}}"#,
+            angles.join(","),
+            readings.join(",")
+        );
+        let cases = vec![case; 20].join(",");
+        let doc = format!(r#"{{"cases": [{cases}]}}"#);
+        let t = std::time::Instant::now();
+        assert!(matches!(
+            eval_document(&doc),
+            Err(DocumentError::TooLarge { .. })
+        ));
+        assert!(t.elapsed() < std::time::Duration::from_secs(5));
+        let many = vec![
+            r#"{"function": "delta_h_eq1", "inputs": {"H1_deg": 1, "H2_deg": 2}}"#;
+            MAX_CASES + 1
+        ]
+        .join(",");
+        assert!(matches!(
+            eval_document(&format!(r#"{{"cases": [{many}]}}"#)),
+            Err(DocumentError::TooLarge { .. })
+        ));
+    }
+
+    #[test]
+    fn non_finite_results_are_errors_not_null() {
+        let e = error_of(
+            r#"{"cases": [{"id": 1, "function": "level_offsets", "inputs": {"Vx_ins_as": 1.7e308, "Vx_star_as": -1.7e308, "Vy_ins_as": 0, "Vy_star_as": 0}}]}"#,
+        );
+        assert!(e.contains("not a finite number"), "{e}");
     }
 }
