@@ -37,6 +37,19 @@ pub enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// The plan of a run before anything moves: set-ups, sightings, bench time per step,
+    /// the overlapped schedule, the predicted 1-sigma of every estimate.
+    /// Exit status: 0 every configured 1-sigma limit is met, 1 not.
+    Plan {
+        /// The bench configuration.
+        config: PathBuf,
+        /// JSON on stdout, for scripts.
+        #[arg(long)]
+        json: bool,
+        /// Also propose the quickest plan that meets every 1-sigma limit.
+        #[arg(long)]
+        optimise: bool,
+    },
     /// The simulated bench.
     #[command(subcommand)]
     Sim(SimCommand),

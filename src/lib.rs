@@ -21,6 +21,7 @@ pub mod config;
 pub mod geocom;
 pub mod gimbal;
 pub mod model_eval;
+pub mod plan;
 pub mod plot;
 pub mod procedure;
 pub mod record;

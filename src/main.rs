@@ -31,6 +31,15 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             operator,
             quiet,
         } => runtime()?.block_on(calibration_run(config, out, operator, quiet)),
+        Command::Plan {
+            config,
+            json,
+            optimise,
+        } => {
+            let out = shaftcal::plan::command(&config, json, optimise)?;
+            print!("{}", out.text);
+            Ok(ExitCode::from(u8::from(!out.limits_met)))
+        }
         Command::Sim(SimCommand::Serve { config }) => runtime()?.block_on(sim_serve(config)),
         Command::Probe { config } => runtime()?.block_on(shaftcal::tools::probe(&config)),
         Command::Analyze { run, out } => shaftcal::tools::analyze(&run, out.as_deref()),

@@ -5,6 +5,7 @@
 //! Everything is validated before anything moves; every error names file, line and column and
 //! says what to do.
 
+pub mod bench_time;
 pub mod span;
 
 use std::collections::BTreeMap;
@@ -57,6 +58,12 @@ pub struct BenchConfig {
     /// The simulated bench (required for `backend = "sim"`).
     #[serde(default)]
     pub sim: Option<SimConfig>,
+    /// Operator times and the bench rule on motion during readings (`shaftcal plan`).
+    #[serde(default)]
+    pub bench_time: bench_time::BenchTime,
+    /// Optional 1-sigma limits the plan must reach (`shaftcal plan`).
+    #[serde(default)]
+    pub sigma_limits: bench_time::SigmaLimits,
 }
 
 fn default_output_dir() -> PathBuf {
@@ -109,6 +116,31 @@ pub struct TheodoliteConfig {
     /// Retries after a timeout or a link error.
     #[serde(default = "default_retries")]
     pub retries: u32,
+    /// A face change (`AUT_ChangeFace`) with settling, s; default 4.5 s (a motorized 1″-class
+    /// instrument turning 180° at 45°/s).
+    #[serde(default = "default_face_change_s")]
+    pub face_change_s: f64,
+    /// A motorized positioning onto the next target at the same station, with fine pointing, s;
+    /// default 3 s.
+    #[serde(default = "default_positioning_s")]
+    pub positioning_s: f64,
+    /// One angle measurement with the compensator (`TMC_GetAngle1`), s; default 1 s.
+    #[serde(default = "default_measure_s")]
+    pub measure_s: f64,
+    /// 1-sigma of one face reading, arcsec, for the plan's predictions. Default: `sim.noise_as`
+    /// on the simulated bench, else 1.4″ (a 1″-class instrument: 1″ for a direction in two faces).
+    #[serde(default)]
+    pub reading_sigma_as: Option<f64>,
+}
+
+fn default_face_change_s() -> f64 {
+    4.5
+}
+fn default_positioning_s() -> f64 {
+    3.0
+}
+fn default_measure_s() -> f64 {
+    1.0
 }
 
 fn default_baud() -> u32 {
@@ -641,6 +673,7 @@ impl BenchConfig {
                     .into(),
             );
         }
+        bench_time::validate(&self.bench_time, &self.sigma_limits, &self.theodolites)?;
         let mut ids = std::collections::BTreeSet::new();
         for (name, a) in self.axes.iter() {
             let k = |f: &str| format!("axes.{name}.{f}");

@@ -1,0 +1,396 @@
+//! The actions of a run in the order the acquisition (`procedure::acquire`) takes them: shaft
+//! moves, instrument set-ups and pointings, sightings and the INS adjustment, grouped by step.
+//! A pure function of the configuration; `tests/plan_direct.rs` checks it against the sightings
+//! and moves a direct-simulation run actually makes.
+
+use serde::Serialize;
+use shaftcal_sim::bench::ShaftId;
+
+use crate::config::BenchConfig;
+use crate::procedure::acquire::{held_out_azimuths_deg, held_out_pitches_deg};
+use crate::procedure::bench::{StationId, Target};
+use crate::procedure::measure::{Role, Step};
+
+/// The three shafts in the order of the acquisition's shaft vector (β, γ, θ).
+pub const SHAFTS: [ShaftId; 3] = [
+    ShaftId::InsAzimuth,
+    ShaftId::StarAzimuth,
+    ShaftId::StarPitch,
+];
+
+/// Index of a shaft in (β, γ, θ).
+pub fn shaft_index(s: ShaftId) -> usize {
+    match s {
+        ShaftId::InsAzimuth => 0,
+        ShaftId::StarAzimuth => 1,
+        ShaftId::StarPitch => 2,
+    }
+}
+
+/// The configuration key of a shaft's axis.
+pub fn shaft_key(s: ShaftId) -> &'static str {
+    match s {
+        ShaftId::InsAzimuth => "ins_azimuth",
+        ShaftId::StarAzimuth => "star_azimuth",
+        ShaftId::StarPitch => "star_pitch",
+    }
+}
+
+/// One thing the bench does.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Action {
+    /// A shaft moves and settles.
+    Move {
+        /// The shaft.
+        shaft: ShaftId,
+        /// From, degrees.
+        from_deg: f64,
+        /// To, degrees.
+        to_deg: f64,
+    },
+    /// The operator sets an instrument up at a station (it stood elsewhere, or nowhere).
+    SetUp {
+        /// Instrument.
+        instrument: String,
+        /// Station.
+        station: StationId,
+        /// The target it is set on.
+        target: Target,
+    },
+    /// The instrument, already at its station, turns onto another target.
+    Point {
+        /// Instrument.
+        instrument: String,
+        /// Station.
+        station: StationId,
+        /// The new target.
+        target: Target,
+    },
+    /// Face pairs on a target (`sets` of them, re-levelled between sets).
+    Sight {
+        /// Role in the step.
+        role: Role,
+        /// Instrument.
+        instrument: String,
+        /// Station.
+        station: StationId,
+        /// Target.
+        target: Target,
+        /// Face pairs.
+        sets: u32,
+        /// Shaft angles (β, γ, θ) while reading, degrees.
+        shafts_deg: [f64; 3],
+    },
+    /// The operator adjusts the INS case by the measured misalignment.
+    AdjustIns,
+}
+
+/// An action within its step.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Planned {
+    /// The procedure step.
+    pub step: Step,
+    /// The action.
+    pub action: Action,
+}
+
+/// The shafts a target is carried on: reading it needs them still.
+pub fn carriers(target: Target) -> &'static [ShaftId] {
+    match target {
+        Target::PPlusX | Target::PTop => &[ShaftId::InsAzimuth],
+        Target::C1PlusX | Target::C1PlusY | Target::MTop => {
+            &[ShaftId::StarAzimuth, ShaftId::StarPitch]
+        }
+        // C2 is on the INS case, F and the other station on the bench; the liquid horizon is
+        // under the pentaprism.
+        Target::C2PlusX
+        | Target::C2PlusY
+        | Target::TargetF
+        | Target::Mutual(_)
+        | Target::LiquidHorizon => &[],
+    }
+}
+
+/// Builds the action list the way `Acquisition` walks the bench.
+struct Walker<'a> {
+    cfg: &'a BenchConfig,
+    shafts: [f64; 3],
+    sighted: bool,
+    placed: std::collections::BTreeMap<String, (StationId, Target)>,
+    out: Vec<Planned>,
+}
+
+impl Walker<'_> {
+    fn push(&mut self, step: Step, action: Action) {
+        self.out.push(Planned { step, action });
+    }
+
+    fn shafts(&mut self, step: Step, want: [f64; 3]) {
+        for (k, shaft) in SHAFTS.into_iter().enumerate() {
+            if (self.shafts[k] - want[k]).abs() > 1e-9 || !self.sighted {
+                self.push(
+                    step,
+                    Action::Move {
+                        shaft,
+                        from_deg: self.shafts[k],
+                        to_deg: want[k],
+                    },
+                );
+                self.shafts[k] = want[k];
+            }
+        }
+    }
+
+    fn sight(&mut self, step: Step, role: Role, station: StationId, target: Target, sets: u32) {
+        let instrument = self
+            .cfg
+            .stations
+            .get(station.key())
+            .cloned()
+            .unwrap_or_default();
+        match self.placed.get(&instrument) {
+            Some(&(s, t)) if s == station && t == target => {}
+            Some(&(s, _)) if s == station => self.push(
+                step,
+                Action::Point {
+                    instrument: instrument.clone(),
+                    station,
+                    target,
+                },
+            ),
+            _ => self.push(
+                step,
+                Action::SetUp {
+                    instrument: instrument.clone(),
+                    station,
+                    target,
+                },
+            ),
+        }
+        self.placed.insert(instrument.clone(), (station, target));
+        self.push(
+            step,
+            Action::Sight {
+                role,
+                instrument,
+                station,
+                target,
+                sets: sets.max(1),
+                shafts_deg: self.shafts,
+            },
+        );
+        self.sighted = true;
+    }
+
+    fn alignment(&mut self, attempts: u32) {
+        let (step, sets) = (Step::Alignment, self.cfg.plan.sets);
+        self.shafts(step, [0.0; 3]);
+        for a in 1..=attempts {
+            self.sight(step, Role::AlignF(a), StationId::S1, Target::TargetF, sets);
+            self.sight(step, Role::AlignP(a), StationId::S1, Target::PPlusX, sets);
+            self.sight(
+                step,
+                Role::AlignC2x(a),
+                StationId::S3,
+                Target::C2PlusX,
+                sets,
+            );
+            self.sight(
+                step,
+                Role::AlignC2y(a),
+                StationId::S4,
+                Target::C2PlusY,
+                sets,
+            );
+            if a < attempts {
+                self.push(step, Action::AdjustIns);
+            }
+        }
+    }
+
+    fn offsets(&mut self, repeat: bool) {
+        let sets = self.cfg.plan.sets;
+        let (s4, s5) = if repeat {
+            (Step::Repeat, Step::Repeat)
+        } else {
+            (Step::DeltaH, Step::LevelOffsets)
+        };
+        self.shafts(s4, [0.0; 3]);
+        self.sight(s4, Role::S1OnP, StationId::S1, Target::PPlusX, sets);
+        self.sight(
+            s4,
+            Role::S1OnS2,
+            StationId::S1,
+            Target::Mutual(StationId::S2),
+            sets,
+        );
+        self.sight(s4, Role::S2OnC1, StationId::S2, Target::C1PlusX, sets);
+        self.sight(
+            s4,
+            Role::S2OnS1,
+            StationId::S2,
+            Target::Mutual(StationId::S1),
+            sets,
+        );
+        self.sight(s5, Role::ElevC2x, StationId::S3, Target::C2PlusX, sets);
+        self.sight(s5, Role::ElevC2y, StationId::S4, Target::C2PlusY, sets);
+        self.sight(s5, Role::ElevC1x, StationId::S2, Target::C1PlusX, sets);
+        self.sight(s5, Role::ElevC1y, StationId::S5, Target::C1PlusY, sets);
+    }
+
+    fn azimuth_shaft(&mut self, step: Step) {
+        let (station, target, shaft) = match step {
+            Step::InsShaft => (StationId::S6, Target::PTop, 0),
+            _ => (StationId::S7, Target::MTop, 1),
+        };
+        let at = |a: f64| {
+            let mut s = [0.0; 3];
+            s[shaft] = a;
+            s
+        };
+        self.shafts(step, [0.0; 3]);
+        self.sight(
+            step,
+            Role::LiquidHorizon(0),
+            station,
+            Target::LiquidHorizon,
+            1,
+        );
+        for (k, a) in self.cfg.plan.azimuth_stations_deg().into_iter().enumerate() {
+            self.shafts(step, at(a));
+            self.sight(step, Role::Sweep(k as u32), station, target, 1);
+        }
+        for (k, a) in held_out_azimuths_deg().into_iter().enumerate() {
+            self.shafts(step, at(a));
+            self.sight(step, Role::HeldOut(k as u32), station, target, 1);
+        }
+        self.shafts(step, [0.0; 3]);
+        self.sight(
+            step,
+            Role::LiquidHorizon(1),
+            station,
+            Target::LiquidHorizon,
+            1,
+        );
+    }
+
+    fn pitch_shaft(&mut self, step: Step) {
+        let (station, gamma) = match step {
+            Step::PitchShaft => (StationId::S5, 0.0),
+            _ => (StationId::S5r, 180.0),
+        };
+        let positions = self.cfg.plan.pitch_stations_deg();
+        let held = held_out_pitches_deg();
+        for (k, t) in positions.into_iter().enumerate() {
+            self.shafts(step, [0.0, gamma, t]);
+            self.sight(step, Role::Sweep(k as u32), station, Target::C1PlusY, 1);
+        }
+        for (k, t) in held.into_iter().enumerate() {
+            self.shafts(step, [0.0, gamma, t]);
+            self.sight(step, Role::HeldOut(k as u32), station, Target::C1PlusY, 1);
+        }
+        self.shafts(step, [0.0; 3]);
+    }
+
+    fn return_to_zero(&mut self) {
+        let (step, sets) = (Step::ReturnToZero, self.cfg.plan.sets);
+        self.shafts(step, [0.0; 3]);
+        self.sight(step, Role::S1OnP, StationId::S1, Target::PPlusX, sets);
+        self.sight(step, Role::ElevC1x, StationId::S2, Target::C1PlusX, sets);
+        self.sight(step, Role::ElevC1y, StationId::S5, Target::C1PlusY, sets);
+    }
+}
+
+/// The actions of the whole run, in the order of `Acquisition::run_all`, with
+/// `alignment_attempts` attempts of steps 1–3 (the run decides how many it needs; see
+/// [`expected_alignment_attempts`]). The shafts start at their park positions.
+pub fn actions(cfg: &BenchConfig, alignment_attempts: u32) -> Vec<Planned> {
+    let a = &cfg.axes;
+    let mut w = Walker {
+        cfg,
+        shafts: [
+            a.ins_azimuth.park_deg,
+            a.star_azimuth.park_deg,
+            a.star_pitch.park_deg,
+        ],
+        sighted: false,
+        placed: Default::default(),
+        out: Vec::new(),
+    };
+    w.alignment(alignment_attempts.clamp(1, cfg.plan.alignment_attempts.max(1)));
+    w.offsets(false);
+    w.azimuth_shaft(Step::InsShaft);
+    w.azimuth_shaft(Step::StarShaft);
+    w.pitch_shaft(Step::PitchShaft);
+    if cfg.plan.pitch_reversal {
+        w.pitch_shaft(Step::PitchReversal);
+    }
+    w.return_to_zero();
+    w.offsets(true);
+    w.shafts(Step::Repeat, [0.0; 3]);
+    w.out
+}
+
+/// The alignment attempts a plan counts on: one to measure the case as mounted and one to
+/// confirm it after the operator's adjustment (a unit mounted within tolerance needs one; a
+/// poor adjustment needs more, up to `plan.alignment_attempts`).
+pub fn expected_alignment_attempts(cfg: &BenchConfig) -> u32 {
+    cfg.plan.alignment_attempts.min(2)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg() -> BenchConfig {
+        BenchConfig::from_toml(
+            include_str!("../../bench-configs/default.toml"),
+            "default.toml",
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn counts_of_the_default_plan() {
+        let c = cfg();
+        let acts = actions(&c, 2);
+        let sights = acts
+            .iter()
+            .filter(|p| matches!(p.action, Action::Sight { .. }))
+            .count();
+        // 8 alignment + 4 + 4 + 2 × (48 + 8 + 2) + 2 × (34 + 6) + 3 + 8.
+        assert_eq!(sights, 8 + 8 + 2 * 58 + 2 * 40 + 3 + 8);
+        assert_eq!(
+            acts.iter()
+                .filter(|p| matches!(p.action, Action::AdjustIns))
+                .count(),
+            1
+        );
+        // Every sighting is preceded, for its instrument, by a set-up or pointing on its target.
+        let mut at = std::collections::BTreeMap::new();
+        for p in &acts {
+            match &p.action {
+                Action::SetUp {
+                    instrument,
+                    station,
+                    target,
+                }
+                | Action::Point {
+                    instrument,
+                    station,
+                    target,
+                } => {
+                    at.insert(instrument.clone(), (*station, *target));
+                }
+                Action::Sight {
+                    instrument,
+                    station,
+                    target,
+                    ..
+                } => assert_eq!(at.get(instrument), Some(&(*station, *target))),
+                _ => {}
+            }
+        }
+    }
+}
