@@ -35,8 +35,7 @@ fn reference(name: &str) -> std::path::PathBuf {
 #[test]
 fn worked_examples_reproduce_within_their_tolerances() {
     let path = reference("model-eval-examples.json");
-    let text = std::fs::read_to_string(&path)
-        .expect("tests/data/model-eval-examples.json in the repository");
+    let text = std::fs::read_to_string(&path).expect("tests/data/model-eval-examples.json in the repository");
     let input: serde_json::Value = serde_json::from_str(&text).unwrap();
     let out = shaftcal(&["model", "eval", path.to_str().unwrap()], None);
     assert!(
