@@ -7,14 +7,14 @@ use std::process::ExitCode;
 use anyhow::{Context as _, bail};
 
 use crate::canopen::NodeId;
-use crate::config::{Backend, BenchConfig, CanTransport};
-use crate::geocom::ClientOptions;
+use crate::config::{Backend, BenchConfig};
 use crate::procedure::evaluate::evaluate;
 use crate::procedure::measure::Measurement;
 use crate::procedure::report::{RunHeader, write_reports};
 use crate::procedure::requirements::Outcome;
 use crate::record::messages::{Estimate, Payload};
 use crate::run::MeasurementRecord;
+use crate::run::connect::{can_link_name, client_options, open_can};
 
 /// `shaftcal probe CONFIG`: one JSON line per theodolite and per drive; exit 0 when everything
 /// answered, 2 otherwise. With `backend = "sim"` the simulated bench is started in-process and
@@ -33,13 +33,7 @@ pub async fn probe(config: &Path) -> anyhow::Result<ExitCode> {
             Some(d) => d.theodolites[name].path.display().to_string(),
             None => t.port.clone().unwrap_or_default(),
         };
-        let opts = ClientOptions {
-            crc: t.crc,
-            retries: t.retries,
-            timeout: std::time::Duration::from_millis(t.timeout_ms),
-            ..ClientOptions::default()
-        };
-        match crate::geocom::probe(&port, t.baud, opts).await {
+        match crate::geocom::probe(&port, t.baud, client_options(t)).await {
             Ok(info) => println!(
                 "{}",
                 serde_json::json!({"theodolite": name, "port": port, "info": info})
@@ -53,42 +47,27 @@ pub async fn probe(config: &Path) -> anyhow::Result<ExitCode> {
             }
         }
     }
-    let nodes: Vec<NodeId> = cfg
-        .axes
-        .iter()
-        .into_iter()
-        .filter_map(|(_, a)| NodeId::new(a.node_id))
-        .collect();
-    let reports = match (cfg.can.transport, &devices) {
-        (CanTransport::Slcan, d) => {
-            let port = d
-                .as_ref()
-                .map(|d| d.can_path.display().to_string())
-                .or_else(|| cfg.can.port.clone())
-                .unwrap_or_default();
-            crate::canopen::probe::probe_slcan(&port, &nodes)
-                .await
-                .map_err(|e| anyhow::anyhow!("CAN adapter on {port}: {e}"))
-        }
-        (CanTransport::Socketcan, _) => {
-            let ifname = cfg.can.interface.clone().unwrap_or_default();
-            crate::canopen::probe::probe_socketcan(&ifname, &nodes)
-                .await
-                .map_err(|e| anyhow::anyhow!("SocketCAN {ifname}: {e}"))
-        }
-    };
-    match reports {
-        Ok(rs) => {
-            for (r, (axis, _)) in rs.iter().zip(cfg.axes.iter()) {
-                if r.device_type.is_none() {
-                    all_ok = false;
-                }
-                println!("{}", serde_json::json!({"axis": axis, "node": r}));
+    let slcan_path = devices.as_ref().map(|d| d.can_path.display().to_string());
+    let link = can_link_name(&cfg, slcan_path.as_deref());
+    match open_can(&cfg, slcan_path.as_deref()).await {
+        Ok((master, tasks)) => {
+            for (axis, a) in cfg.axes.iter() {
+                let Some(node) = NodeId::new(a.node_id) else {
+                    continue;
+                };
+                let (report, error) =
+                    probe_drive(&master, node, cfg.can.heartbeat_timeout_ms).await;
+                all_ok &= error.is_none();
+                println!(
+                    "{}",
+                    serde_json::json!({"axis": axis, "can": link, "node": report, "error": error})
+                );
             }
+            tasks.shutdown();
         }
         Err(e) => {
             all_ok = false;
-            println!("{}", serde_json::json!({"can": e.to_string()}));
+            println!("{}", serde_json::json!({"can": link, "error": e}));
         }
     }
     if let Some(d) = devices {
@@ -99,6 +78,44 @@ pub async fn probe(config: &Path) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::from(2)
     })
+}
+
+/// Probe one drive: its heartbeat period (0x1017) first, then identity and state, waiting for a
+/// heartbeat 1.5 periods (and a margin). A drive that answers no SDO or sends no heartbeat is an
+/// error, with what to check.
+pub async fn probe_drive(
+    master: &crate::canopen::master::Master,
+    node: NodeId,
+    consumer_timeout_ms: u64,
+) -> (crate::canopen::probe::NodeReport, Option<String>) {
+    use crate::canopen::cia402::obj;
+    use crate::canopen::nmt::NmtState;
+    use crate::canopen::sdo::Address;
+    master.register(node);
+    let period = master
+        .read_u16(node, Address::new(obj::HEARTBEAT_TIME, 0))
+        .await;
+    let wait_ms = match &period {
+        Ok(p) if *p > 0 => u64::from(*p) * 3 / 2 + 50,
+        _ => consumer_timeout_ms.max(500),
+    };
+    let report =
+        crate::canopen::probe::probe_node(master, node, std::time::Duration::from_millis(wait_ms))
+            .await;
+    let error = match (&period, report.nmt_state) {
+        (Err(e), _) => Some(format!(
+            "node {node} does not answer ({e}): check its power, node id, the bitrate and the bus termination"
+        )),
+        (Ok(0), _) => Some(format!(
+            "node {node}: its heartbeat producer is off (0x1017 = 0): a lost link could not be detected; set 0x1017 or let `shaftcal run` write it"
+        )),
+        (Ok(_), None | Some(NmtState::BootUp)) => Some(format!(
+            "node {node}: no heartbeat within {wait_ms} ms (0x1017 = {} ms): check the drive's heartbeat producer and the bus",
+            period.as_ref().map_or(0, |p| *p)
+        )),
+        _ => report.error.clone(),
+    };
+    (report, error)
 }
 
 /// `shaftcal analyze RUN.mcap`: read the configuration and every measurement from the log, run

@@ -105,9 +105,6 @@ pub struct TheodoliteConfig {
     /// Append and check the CRC-16 of GeoCOM.
     #[serde(default)]
     pub crc: bool,
-    /// Use transaction ids to catch late replies.
-    #[serde(default = "yes")]
-    pub transaction_ids: bool,
     /// Timeout of an ordinary RPC, ms.
     #[serde(default = "default_rpc_timeout")]
     pub timeout_ms: u64,
@@ -147,9 +144,6 @@ fn default_measure_s() -> f64 {
 fn default_baud() -> u32 {
     115_200
 }
-fn yes() -> bool {
-    true
-}
 fn default_rpc_timeout() -> u64 {
     3000
 }
@@ -182,6 +176,10 @@ pub struct CanConfig {
     /// SocketCAN interface (e.g. `can0`).
     #[serde(default)]
     pub interface: Option<String>,
+    /// Serial speed of the SLCAN adapter's port (a UART adapter; USB adapters ignore it),
+    /// default 115200.
+    #[serde(default)]
+    pub serial_baud: Option<u32>,
     /// Bit rate, bit/s.
     #[serde(default = "default_bitrate")]
     pub bitrate: u32,

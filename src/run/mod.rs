@@ -5,11 +5,12 @@
 //! lost drive, a panic in a step), tears the drives down after it, then evaluates, writes the run
 //! folder and finishes the log. Every measurement taken is in the log whatever happens.
 //!
-//! * [`session`]: connecting the devices; [`guard`]: the drive guard and its teardown;
+//! * [`connect`]: the configuration mapped onto the drivers; [`session`]: connecting the devices; [`guard`]: the drive guard and its teardown;
 //!   [`link`]: the link-lost signal; [`signals`]: SIGINT, SIGTERM, SIGHUP;
 //!   [`motion`]: moves through the guard; [`record`]: recording glue; [`progress`]: what the
 //!   operator sees; [`sweep`]: `shaftcal sweep`.
 
+pub mod connect;
 pub mod guard;
 pub mod link;
 pub mod motion;

@@ -9,15 +9,15 @@ use std::time::Duration;
 use tokio::sync::Mutex;
 use tokio_serial::SerialStream;
 
+use super::connect::{client_options, open_can};
 use super::guard::{DriveGuard, TeardownReport};
 use super::link::LinkWatch;
 use super::motion::GimbalMotion;
 use super::progress::console_prompt;
 use super::record::{angle_record, exchange_record, hex};
-use crate::can::slcan::{Bitrate, SlcanBus};
-use crate::canopen::master::{Master, MasterConfig, MasterTasks};
+use crate::canopen::master::{Master, MasterTasks};
 use crate::config::{Backend, BenchConfig, CanTransport};
-use crate::geocom::{Client, ClientOptions, InstrumentInfo};
+use crate::geocom::{Client, InstrumentInfo};
 use crate::gimbal::AxisId;
 use crate::procedure::bench::BenchError;
 use crate::record::{self, Recorder};
@@ -62,14 +62,7 @@ impl Session {
                 Some(d) => d.theodolites[name].path.display().to_string(),
                 None => t.port.clone().unwrap_or_default(),
             };
-            let opts = ClientOptions {
-                timeout: Duration::from_millis(t.timeout_ms),
-                motion_timeout: Duration::from_millis(t.positioning_timeout_ms),
-                retries: t.retries,
-                crc: t.crc,
-                ..ClientOptions::default()
-            };
-            let mut c = Client::open(&port, t.baud, opts).await.map_err(|e| {
+            let mut c = Client::open(&port, t.baud, client_options(t)).await.map_err(|e| {
                 format!(
                     "theodolite {name} on {port}: {e} (check the cable, the port and the baud rate)"
                 )
@@ -82,40 +75,11 @@ impl Session {
             self.ports.insert(name.clone(), port);
             clients.insert(name.clone(), c);
         }
-        let bus_bitrate = match cfg.can.bitrate {
-            1_000_000 => Bitrate::M1,
-            500_000 => Bitrate::K500,
-            250_000 => Bitrate::K250,
-            125_000 => Bitrate::K125,
-            other => {
-                return Err(format!(
-                    "CAN bitrate {other} is not supported by the SLCAN link: use 1000000, 500000, 250000 or 125000"
-                ));
-            }
-        };
-        let master_cfg = MasterConfig {
-            sdo_timeout: Duration::from_millis(cfg.can.sdo_timeout_ms),
-            heartbeat_timeout: Duration::from_millis(cfg.can.heartbeat_timeout_ms),
-            ..MasterConfig::default()
-        };
-        let (master, tasks) = match (cfg.can.transport, &self.devices) {
-            (CanTransport::Slcan, dev) => {
-                let port = match dev {
-                    Some(d) => d.can_path.display().to_string(),
-                    None => cfg.can.port.clone().unwrap_or_default(),
-                };
-                let bus = SlcanBus::open_serial(&port, bus_bitrate)
-                    .await
-                    .map_err(|e| format!("CAN adapter on {port}: {e}"))?;
-                Master::start(bus, master_cfg)
-            }
-            (CanTransport::Socketcan, _) => {
-                let ifname = cfg.can.interface.clone().unwrap_or_default();
-                let bus = crate::can::socketcan::SocketCanBus::open(&ifname)
-                    .map_err(|e| format!("SocketCAN interface {ifname}: {e} (is it up? ip link set {ifname} up type can bitrate {})", cfg.can.bitrate))?;
-                Master::start(bus, master_cfg)
-            }
-        };
+        let slcan_path = self
+            .devices
+            .as_ref()
+            .map(|d| d.can_path.display().to_string());
+        let (master, tasks) = open_can(cfg, slcan_path.as_deref()).await?;
         self.master = Some((master.clone(), tasks));
         // Every CAN frame into the log.
         let frames = recorder
