@@ -317,13 +317,13 @@ fn marker(m: Marker, x: f64, y: f64, color: &str) -> Markup {
         @match m {
             Marker::Circle => circle cx=(f1(x)) cy=(f1(y)) r=(r) fill=(color) {}
             Marker::Square => rect x=(f1(x - r)) y=(f1(y - r)) width=(2.0 * r) height=(2.0 * r)
-                fill="white" stroke=(color) stroke-width="1.4" {}
+                fill="none" stroke=(color) stroke-width="1.4" {}
             Marker::Triangle => polygon points=(poly(&[(0.0, -r * 1.2), (r * 1.1, r * 0.8), (-r * 1.1, r * 0.8)]))
                 fill=(color) {}
             Marker::TriangleDown => polygon points=(poly(&[(0.0, r * 1.2), (r * 1.1, -r * 0.8), (-r * 1.1, -r * 0.8)]))
                 fill=(color) {}
             Marker::Diamond => polygon points=(poly(&[(0.0, -r * 1.3), (r * 1.1, 0.0), (0.0, r * 1.3), (-r * 1.1, 0.0)]))
-                fill="white" stroke=(color) stroke-width="1.4" {}
+                fill="none" stroke=(color) stroke-width="1.4" {}
             Marker::Cross => path d=(format!("M{:.1},{:.1}L{:.1},{:.1}M{:.1},{:.1}L{:.1},{:.1}",
                     x - r, y - r, x + r, y + r, x - r, y + r, x + r, y - r))
                 stroke=(color) stroke-width="1.6" fill="none" {}

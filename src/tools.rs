@@ -115,11 +115,33 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
         )?;
     let cfg: BenchConfig =
         serde_json::from_str(content).context("the recorded configuration cannot be read")?;
-    let ms: Vec<Measurement> =
-        crate::record::read_typed::<MeasurementRecord>(run, MeasurementRecord::TOPIC)?
-            .into_iter()
-            .map(|m| m.payload.0)
-            .collect();
+    let records = crate::record::read_typed::<MeasurementRecord>(run, MeasurementRecord::TOPIC)?;
+    // Times from the log: the first and last sighting, and each step's span of sightings.
+    let utc = |ns: u64| {
+        humantime::format_rfc3339_seconds(
+            std::time::UNIX_EPOCH + std::time::Duration::from_nanos(ns),
+        )
+        .to_string()
+    };
+    let (first_ns, last_ns) = (
+        records.first().map_or(0, |r| r.log_time),
+        records.last().map_or(0, |r| r.log_time),
+    );
+    let mut clock = crate::procedure::report::StepClock::default();
+    let mut k = 0;
+    while k < records.len() {
+        let step = records[k].payload.0.step;
+        let start = records[k].log_time;
+        while k + 1 < records.len() && records[k + 1].payload.0.step == step {
+            k += 1;
+        }
+        clock.add(
+            step,
+            records[k].log_time.saturating_sub(start) as f64 * 1e-9,
+        );
+        k += 1;
+    }
+    let ms: Vec<Measurement> = records.into_iter().map(|m| m.payload.0).collect();
     if ms.is_empty() {
         bail!(
             "the log holds no measurements ({}): nothing to analyse",
@@ -180,11 +202,11 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
         software_version: env!("CARGO_PKG_VERSION").into(),
         config_sha256: String::new(),
         config_path: format!("{} (recorded)", run.display()),
-        started_utc: String::new(),
-        finished_utc: String::new(),
+        started_utc: utc(first_ns),
+        finished_utc: utc(last_ns),
         hostname: crate::procedure::report::host_name(),
-        duration_s: 0.0,
-        step_durations: Vec::new(),
+        duration_s: last_ns.saturating_sub(first_ns) as f64 * 1e-9,
+        step_durations: clock.durations(),
         instruments: serde_json::Value::Null,
         log: crate::procedure::report::LogFile::of(run).ok(),
         stop_reason: stopped.map(|o| format!("the recorded run ended {}", o.as_str())),

@@ -358,7 +358,10 @@ mod tests {
                 for m in marks {
                     let (x, y) = match m.name.as_str() {
                         "circle" => (m.num("cx"), m.num("cy")),
-                        "rect" => (m.num("x") + m.num("width") / 2.0, m.num("y") + m.num("height") / 2.0),
+                        "rect" => (
+                            m.num("x") + m.num("width") / 2.0,
+                            m.num("y") + m.num("height") / 2.0,
+                        ),
                         _ => continue,
                     };
                     assert!(inside_plot_area(x, y), "{name}: {label}: marker outside");
@@ -387,9 +390,14 @@ mod tests {
         )
         .expect("the paper's budget configuration");
         let budget = crate::budget::compute(&cfg);
-        assert_eq!(
-            budget.curves[0].heading_to_ins_as, budget.curves[1].heading_to_ins_as,
-            "schedules A and B give the same e_B,D (README)"
+        let gap = budget.curves[0]
+            .heading_to_ins_as
+            .iter()
+            .zip(&budget.curves[1].heading_to_ins_as)
+            .fold(0f64, |m, (a, b)| m.max((a - b).abs()));
+        assert!(
+            gap < 0.01,
+            "schedules A and B give the same e_B,D to 0.01″ (README): {gap}"
         );
         let fig6 = &figures(&cfg, &budget, None)[1].1;
         let (els, _) = parse(fig6);
@@ -400,7 +408,12 @@ mod tests {
                 .nth(k)
                 .expect("series")
                 .attrs;
-            let label = label.iter().find(|(k, _)| k == "data-label").unwrap().1.clone();
+            let label = label
+                .iter()
+                .find(|(k, _)| k == "data-label")
+                .unwrap()
+                .1
+                .clone();
             let line = els
                 .iter()
                 .find(|e| e.name == "polyline" && e.series.as_deref() == Some(label.as_str()))

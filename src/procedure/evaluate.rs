@@ -483,12 +483,19 @@ fn requirements(
         None => "not measured: the estimate could not be computed (see problems)",
     };
     let mut out = Vec::new();
-    let mut add =
-        |r: Option<Requirement>, id: &str, name: &str, step: &str, limit: f64, unit: &str| {
-            out.push(r.unwrap_or_else(|| {
-                Requirement::not_measured(id, name, step, limit, unit, missing, why)
-            }));
-        };
+    // `cmp` is the comparison of the measured form, which an unmeasured row shows too.
+    let mut add = |r: Option<Requirement>,
+                   id: &str,
+                   name: &str,
+                   step: &str,
+                   limit: f64,
+                   unit: &str,
+                   cmp: Comparison| {
+        out.push(r.unwrap_or_else(|| Requirement {
+            comparison: cmp,
+            ..Requirement::not_measured(id, name, step, limit, unit, missing, why)
+        }));
+    };
     let last = alignment.last();
     add(
         last.map(|a| {
@@ -508,6 +515,7 @@ fn requirements(
         "1-3",
         lim.ins_heading_as,
         "arcsec",
+        Comparison::AbsAtMost,
     );
     add(
         last.map(|a| {
@@ -527,6 +535,7 @@ fn requirements(
         "1-3",
         lim.ins_level_as,
         "arcsec",
+        Comparison::AtMost,
     );
     let [b, g, p, pr] = shafts;
     add(
@@ -547,6 +556,7 @@ fn requirements(
         "6",
         lim.eps_beta_max_as,
         "arcsec",
+        Comparison::AtMost,
     );
     add(
         g.as_ref().map(|s| {
@@ -566,6 +576,7 @@ fn requirements(
         "7",
         lim.eps_gamma_max_as,
         "arcsec",
+        Comparison::AtMost,
     );
     add(
         eps_theta.map(|t| {
@@ -585,6 +596,7 @@ fn requirements(
         "8",
         lim.eps_theta_max_as,
         "arcsec",
+        Comparison::AtMost,
     );
     let fits: Vec<&ShaftResult> = [b, g, p, pr].into_iter().flatten().collect();
     let all_fits = fits.len() == if cfg.plan.pitch_reversal { 4 } else { 3 };
@@ -610,6 +622,7 @@ fn requirements(
         "6-8",
         lim.tilt_sigma_max_as,
         "arcsec",
+        Comparison::AtMost,
     );
     add(
         all_fits.then(|| {
@@ -630,6 +643,7 @@ fn requirements(
         "6-8",
         lim.fit_rms_max_as,
         "arcsec",
+        Comparison::AtMost,
     );
     if cfg.plan.pitch_reversal {
         add(
@@ -659,6 +673,7 @@ fn requirements(
             "8",
             3.0,
             "sigma",
+            Comparison::AtMost,
         );
     }
     add(
@@ -679,6 +694,7 @@ fn requirements(
         "9 V1",
         lim.return_to_zero_as,
         "arcsec",
+        Comparison::AtMost,
     );
     add(
         match (offsets, repeat) {
@@ -705,6 +721,7 @@ fn requirements(
         "9 V2",
         lim.calib_repeat_as,
         "arcsec",
+        Comparison::AtMost,
     );
     // V3: every held-out residual within 3 sigma of its prediction, taken family-wise over the
     // whole set (the largest of N normal values exceeds 3 sigma far more often than one does).
@@ -735,14 +752,15 @@ fn requirements(
         "9 V3",
         held_limit,
         "sigma",
+        Comparison::AtMost,
     );
     add(
         prediction.map(|p| Requirement::measured("predicted_heading_to_ins", "predicted heading error CNS -> INS after compensation (p99.73 of the worst over the sweep)", "9 V4", p.compensated.heading_to_ins.p99_73, None, Comparison::AtMost, lim.predicted_heading_as, "arcsec")),
-        "predicted_heading_to_ins", "predicted heading error CNS -> INS after compensation (p99.73 of the worst over the sweep)", "9 V4", lim.predicted_heading_as, "arcsec",
+        "predicted_heading_to_ins", "predicted heading error CNS -> INS after compensation (p99.73 of the worst over the sweep)", "9 V4", lim.predicted_heading_as, "arcsec", Comparison::AtMost,
     );
     add(
         prediction.map(|p| Requirement::measured("predicted_level_to_star", "predicted level error INS -> CNS after compensation (p99.73 of the worst over the sweep)", "9 V4", p.compensated.level_to_star.p99_73, None, Comparison::AtMost, lim.predicted_level_as, "arcsec")),
-        "predicted_level_to_star", "predicted level error INS -> CNS after compensation (p99.73 of the worst over the sweep)", "9 V4", lim.predicted_level_as, "arcsec",
+        "predicted_level_to_star", "predicted level error INS -> CNS after compensation (p99.73 of the worst over the sweep)", "9 V4", lim.predicted_level_as, "arcsec", Comparison::AtMost,
     );
     out
 }

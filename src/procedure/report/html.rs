@@ -46,7 +46,7 @@ tr.row-FAIL td { background: #ffebe9; } tr.row-ERROR td, tr.row-ABORTED td { bac
 figure { margin: 0.8em 0 1.4em; }
 figure svg { width: 100%; height: auto; display: block; }
 figcaption { font-size: 0.9em; color: #57606a; margin-top: 0.2em; }
-.signoff td { height: 3.2em; vertical-align: bottom; }
+.signoff td, .signoff tbody th { height: 3.2em; vertical-align: bottom; }
 .signoff th { width: 18%; }
 @media print {
   body { margin: 0; max-width: none; font-size: 10pt; }
@@ -402,32 +402,68 @@ fn estimates_table(e: &Evaluation, cov: &[SweepCoverage]) -> Markup {
     }
 }
 
-/// A JSON value in display form: strings bare, numbers as written, nested objects as
-/// `key: value` pairs (never Rust `Debug` text).
+/// A JSON value in display form: strings bare, numbers rounded, versions as `2.4.0`, nested
+/// objects as `key: value` pairs (never Rust `Debug` text of ours).
 fn json_text(v: &serde_json::Value) -> String {
+    use serde_json::Value;
     match v {
-        serde_json::Value::Null => "—".into(),
-        serde_json::Value::String(s) => s.clone(),
-        serde_json::Value::Array(a) => a.iter().map(json_text).collect::<Vec<_>>().join(", "),
-        serde_json::Value::Object(o) => o
-            .iter()
-            .map(|(k, v)| format!("{k}: {}", json_text(v)))
-            .collect::<Vec<_>>()
-            .join("; "),
+        Value::Null => "—".into(),
+        Value::String(s) => s.clone(),
+        Value::Number(n) => match (n.as_i64(), n.as_f64()) {
+            (Some(i), _) => i.to_string(),
+            (None, Some(f)) => {
+                let s = num(f, 3);
+                s.trim_end_matches('0').trim_end_matches('.').to_owned()
+            }
+            _ => n.to_string(),
+        },
+        Value::Array(a) => a.iter().map(json_text).collect::<Vec<_>>().join(" … "),
+        Value::Object(o) => {
+            let part = |k: &str| o.get(k).and_then(Value::as_i64);
+            match (
+                part("version"),
+                part("release"),
+                part("subversion"),
+                o.len(),
+            ) {
+                (Some(v), Some(r), Some(s), 3) => format!("{v}.{r}.{s}"),
+                _ => o
+                    .iter()
+                    .map(|(k, v)| format!("{}: {}", k.replace('_', " "), json_text(v)))
+                    .collect::<Vec<_>>()
+                    .join("; "),
+            }
+        }
         other => other.to_string(),
     }
 }
 
-/// A JSON map of records (name → object) as one table, one row per record, a column per field.
+/// Records (a JSON map name → object, or a list of objects) as one table, one row per record, a
+/// column per field.
 fn records_table(title: &str, v: &serde_json::Value) -> Markup {
-    let Some(map) = v.as_object().filter(|m| !m.is_empty()) else {
-        return html! {};
+    let rows: Vec<(String, &serde_json::Value)> = match v {
+        serde_json::Value::Object(map) => map.iter().map(|(k, v)| (k.clone(), v)).collect(),
+        serde_json::Value::Array(list) => list
+            .iter()
+            .enumerate()
+            .map(|(i, v)| {
+                let name = ["axis", "name"]
+                    .iter()
+                    .find_map(|k| v.get(*k).map(json_text))
+                    .unwrap_or_else(|| (i + 1).to_string());
+                (name, v)
+            })
+            .collect(),
+        _ => Vec::new(),
     };
+    if rows.is_empty() {
+        return html! {};
+    }
     let mut columns: Vec<String> = Vec::new();
-    for rec in map.values() {
+    for (_, rec) in &rows {
         if let Some(o) = rec.as_object() {
             for k in o.keys() {
-                if !columns.contains(k) {
+                if !columns.contains(k) && (v.is_object() || k != "axis") {
                     columns.push(k.clone());
                 }
             }
@@ -442,7 +478,7 @@ fn records_table(title: &str, v: &serde_json::Value) -> Markup {
                 @if columns.is_empty() { th { "value" } }
             } }
             tbody {
-                @for (name, rec) in map {
+                @for (name, rec) in &rows {
                     tr {
                         td { (name) }
                         @if columns.is_empty() {
@@ -495,24 +531,24 @@ fn identification(h: &RunHeader, cfg: &BenchConfig) -> Markup {
         h3 { "Fixture constants" }
         table class="kv" {
             tbody {
-                tr { th { "cube C1 squareness σ_xy" } td class="num" { (num(f.c1_squareness_as, 2)) "″" } }
-                tr { th { "mirror M tilt μ_M in the star frame" } td class="num" { (pair(f.mirror_m_as, 2)) } }
-                tr { th { "S1 to the fore-aft target F" } td class="num" { (num(f.target_f_distance_m, 3)) " m" } }
-                tr { th { "S1 centring offset, starboard" } td class="num" { (num(f.s1_centring_mm, 2)) " mm" } }
+                tr { th { "cube C1 squareness σ_xy" } td { (num(f.c1_squareness_as, 2)) "″" } }
+                tr { th { "mirror M tilt μ_M in the star frame" } td { (pair(f.mirror_m_as, 2)) } }
+                tr { th { "S1 to the fore-aft target F" } td { (num(f.target_f_distance_m, 3)) " m" } }
+                tr { th { "S1 centring offset, starboard" } td { (num(f.s1_centring_mm, 2)) " mm" } }
             }
         }
         h3 { "Plan" }
         table class="kv" {
             tbody {
-                tr { th { "face pairs per sighting (steps 1–5)" } td class="num" { (p.sets) } }
-                tr { th { "azimuth sweeps (steps 6, 7)" } td class="num" {
+                tr { th { "face pairs per sighting (steps 1–5)" } td { (p.sets) } }
+                tr { th { "azimuth sweeps (steps 6, 7)" } td {
                     "full turn in " (num(p.azimuth_step_deg, 1)) "° steps, forward and back: "
                     (p.azimuth_stations_deg().len()) " positions" } }
-                tr { th { "pitch sweeps (step 8)" } td class="num" {
+                tr { th { "pitch sweeps (step 8)" } td {
                     "θ " (num(p.pitch_from_deg, 0)) "° … " (num(p.pitch_to_deg, 0)) "° in "
                     (num(p.pitch_step_deg, 1)) "° steps, forward and back: " (p.pitch_stations_deg().len()) " positions"
                     @if p.pitch_reversal { "; repeated at γ = 180°" } } }
-                tr { th { "alignment attempts" } td class="num" { (p.alignment_attempts) } }
+                tr { th { "alignment attempts" } td { (p.alignment_attempts) } }
             }
         }
     }

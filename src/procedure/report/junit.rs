@@ -81,18 +81,19 @@ fn steps_of(label: &str) -> Vec<Step> {
     if let Some(s) = ALL.iter().find(|s| step_number(**s) == label) {
         return vec![*s];
     }
-    if let Some((a, b)) = label.split_once('-') {
-        if let (Ok(a), Ok(b)) = (a.trim().parse::<u32>(), b.trim().parse::<u32>()) {
-            return ALL
-                .iter()
-                .copied()
-                .filter(|s| {
-                    major(*s).is_some_and(|m| (a..=b).contains(&m))
-                        && *s != Step::ReturnToZero
-                        && *s != Step::Repeat
-                })
-                .collect();
-        }
+    if let Some((Ok(a), Ok(b))) = label
+        .split_once('-')
+        .map(|(a, b)| (a.trim().parse::<u32>(), b.trim().parse::<u32>()))
+    {
+        return ALL
+            .iter()
+            .copied()
+            .filter(|s| {
+                major(*s).is_some_and(|m| (a..=b).contains(&m))
+                    && *s != Step::ReturnToZero
+                    && *s != Step::Repeat
+            })
+            .collect();
     }
     ALL.iter()
         .copied()

@@ -6,7 +6,8 @@ use crate::procedure::requirements::{Comparison, Requirement};
 /// A requirement's name in the reports' notation ("pitch-shaft tilt |(κ, i)|").
 pub fn display_name(name: &str) -> String {
     // Longest words first, so that "theta" is not taken for "eta".
-    const WORDS: [(&str, &str); 16] = [
+    const WORDS: [(&str, &str); 17] = [
+        (" arcsec", "″"),
         ("t_gamma", "t_γ"),
         ("t_beta", "t_β"),
         ("rho_x", "ρx"),
