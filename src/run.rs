@@ -175,24 +175,14 @@ impl Motion for GimbalMotion {
 impl GimbalMotion {
     /// Teardown: quick stop anything moving, park, disable. Returns what went wrong, if anything.
     pub async fn teardown(&mut self) -> Vec<String> {
-        let mut problems = Vec::new();
-        if let Some(g) = self.gimbal.as_mut() {
-            g.quick_stop_all().await;
-            for a in AxisId::ALL {
-                if let Err(e) = g.axis_mut(a).enable().await {
-                    problems.push(format!("re-enable {a:?} to park: {e}"));
-                }
+        match self.gimbal.as_mut() {
+            Some(g) => {
+                g.teardown(crate::gimbal::TeardownBounds::default())
+                    .await
+                    .problems
             }
-            if let Err(e) = g.park().await {
-                problems.push(format!("park: {e}"));
-            }
-            for a in AxisId::ALL {
-                if let Err(e) = g.axis_mut(a).disable().await {
-                    problems.push(format!("disable {a:?}: {e}"));
-                }
-            }
+            None => Vec::new(),
         }
-        problems
     }
 }
 
@@ -539,11 +529,8 @@ pub async fn ad_hoc_sweep(args: &crate::cli::SweepArgs) -> Result<String, RunErr
             )));
         }
     }
-    let n = ((args.to - args.from).abs() / args.step).floor() as usize;
-    let dir_sign = if args.to >= args.from { 1.0 } else { -1.0 };
-    let positions: Vec<f64> = (0..=n)
-        .map(|k| args.from + dir_sign * args.step * k as f64)
-        .collect();
+    let positions = crate::gimbal::sweep_targets(args.from, args.to, args.step)
+        .map_err(|e| bad(format!("{e}: nothing was moved")))?;
     let out_root = args.out.clone().unwrap_or_else(|| cfg.output_dir.clone());
     let dir = out_root.join(format!("sweep-{}-{}", args.axis, stamp_for_folder()));
     std::fs::create_dir_all(&dir).map_err(|source| RunError::Io {

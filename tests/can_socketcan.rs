@@ -44,6 +44,7 @@ async fn pitch_sweep_on_vcan0() {
         star_azimuth: fast(AxisConfig::star_azimuth()),
         star_pitch: fast(AxisConfig::star_pitch()),
         park_deg: [0.0; 3],
+        plan_deg: Default::default(),
     };
     let run = async {
         let mut g = Gimbal::connect(&master, cfg).await.unwrap();

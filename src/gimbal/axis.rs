@@ -199,6 +199,23 @@ pub enum AxisError {
         /// Axis.
         axis: String,
     },
+    /// The sweep cannot be planned.
+    #[error(transparent)]
+    Sweep(#[from] super::SweepError),
+    /// The plan leaves the drive's own limits (0x607D), found right after connect.
+    #[error(
+        "{axis}: the plan moves to {target_deg}°, outside the drive's own limits {min_deg}..{max_deg}° (0x607D): nothing has moved; narrow the plan or the configured limits"
+    )]
+    PlanOutsideDriveLimits {
+        /// Axis.
+        axis: String,
+        /// The first target outside.
+        target_deg: f64,
+        /// Drive's lower limit.
+        min_deg: f64,
+        /// Drive's upper limit.
+        max_deg: f64,
+    },
     /// A wait did not end in time.
     #[error("{axis}: timed out after {after:?} waiting for {waiting_for}")]
     Timeout {
@@ -479,7 +496,11 @@ impl Axis {
     ) -> Result<Sample, AxisError> {
         let mut tpdo = self.tpdo.clone();
         let mut health = self.health.clone();
-        let deadline = Instant::now() + timeout;
+        let now = Instant::now();
+        // A year stands for "no bound worth the name"; it keeps the addition from overflowing.
+        let deadline = now
+            .checked_add(timeout)
+            .unwrap_or_else(|| now + Duration::from_secs(365 * 86_400));
         loop {
             if let Some(e) = self.link_error(&health.borrow_and_update()) {
                 return Err(e);
@@ -620,6 +641,13 @@ impl Axis {
         Ok(())
     }
 
+    /// Worst-case duration of a move from the present position to `deg` (the bound
+    /// [`Axis::move_to`] waits at most, per phase).
+    pub fn move_bound(&self, deg: f64) -> Duration {
+        let from = self.status().position_deg.unwrap_or(deg);
+        self.move_timeout(deg - from)
+    }
+
     /// Disable voltage (controlword 0x0000).
     pub async fn disable(&mut self) -> Result<(), AxisError> {
         self.write_cw(cw::DISABLE_VOLTAGE).await?;
@@ -640,10 +668,14 @@ impl Axis {
         let v = self.cfg.velocity_dps.max(1e-3);
         let a = self.cfg.acceleration_dps2.max(1e-3);
         let t = dist_deg.abs() / v + v / a;
-        Duration::from_secs_f64(t * 1.5 + 1.0)
-            + Duration::from_millis(
-                self.cfg.settle_dwell_ms + u64::from(self.cfg.position_window_ms),
-            )
+        // Saturating: a hostile profile gives a long bound, never an overflow.
+        Duration::try_from_secs_f64(t * 1.5 + 1.0)
+            .unwrap_or(Duration::MAX)
+            .saturating_add(Duration::from_millis(
+                self.cfg
+                    .settle_dwell_ms
+                    .saturating_add(u64::from(self.cfg.position_window_ms)),
+            ))
     }
 
     fn check_sample(&self, s: &Sample) -> Option<Result<(), ()>> {

@@ -11,6 +11,8 @@ pub mod axis;
 
 pub use axis::{AxisConfig, AxisError, AxisStatus, LimitSource, MoveReport};
 
+use std::time::Duration;
+
 use axis::Axis;
 
 use crate::canopen::master::Master;
@@ -53,6 +55,11 @@ pub struct GimbalConfig {
     pub star_pitch: AxisConfig,
     /// Park angles (INS azimuth, star azimuth, star pitch), degrees.
     pub park_deg: [f64; 3],
+    /// Every target the run will command (INS azimuth, star azimuth, star pitch), degrees:
+    /// checked against the drives' own limits (0x607D) right after connect, before anything is
+    /// enabled. Empty: nothing to check.
+    #[serde(default)]
+    pub plan_deg: [Vec<f64>; 3],
 }
 
 impl Default for GimbalConfig {
@@ -62,8 +69,33 @@ impl Default for GimbalConfig {
             star_azimuth: AxisConfig::star_azimuth(),
             star_pitch: AxisConfig::star_pitch(),
             park_deg: [0.0; 3],
+            plan_deg: Default::default(),
         }
     }
+}
+
+/// How long [`Gimbal::teardown`] may take at most.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TeardownBounds {
+    /// The whole park (all three axes, one after the other).
+    pub park: Duration,
+}
+
+impl Default for TeardownBounds {
+    fn default() -> Self {
+        Self {
+            park: Duration::from_secs(120),
+        }
+    }
+}
+
+/// What [`Gimbal::teardown`] did.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TeardownReport {
+    /// Every axis parked.
+    pub parked: bool,
+    /// What went wrong (each with what was done instead).
+    pub problems: Vec<String>,
 }
 
 /// Procedure options.
@@ -108,10 +140,87 @@ impl Gimbal {
             park_deg: cfg.park_deg,
             procedure: Procedure::default(),
         };
+        g.check_plan(&cfg.plan_deg)?;
         for a in &mut g.axes {
             a.enable().await?;
         }
         Ok(g)
+    }
+
+    /// Check every planned target (and the park angles) against the configured and the drives'
+    /// own limits (0x607D as read at connect): a plan that cannot be completed is refused before
+    /// the first move.
+    pub fn check_plan(&self, plan: &[Vec<f64>; 3]) -> Result<(), AxisError> {
+        for (i, targets) in plan.iter().enumerate() {
+            let a = &self.axes[i];
+            for &t in targets.iter().chain(std::iter::once(&self.park_deg[i])) {
+                match a.check_target(t) {
+                    Err(AxisError::OutOfLimits {
+                        limit: LimitSource::Drive,
+                        min_deg,
+                        max_deg,
+                        ..
+                    }) => {
+                        return Err(AxisError::PlanOutsideDriveLimits {
+                            axis: a.config().name.clone(),
+                            target_deg: t,
+                            min_deg,
+                            max_deg,
+                        });
+                    }
+                    Err(e) => return Err(e),
+                    Ok(_) => {}
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Teardown in bounded time: quick stop every enabled axis (each bounded by its transition
+    /// timeout), re-enable and park them within `bounds.park` in all, then disable every axis,
+    /// always, whatever happened before. A park that does not settle in time is abandoned: the
+    /// axis is disabled where it stands and the report says so.
+    pub async fn teardown(&mut self, bounds: TeardownBounds) -> TeardownReport {
+        let mut report = TeardownReport {
+            parked: true,
+            problems: Vec::new(),
+        };
+        self.quick_stop_all().await;
+        let deadline = tokio::time::Instant::now() + bounds.park;
+        for (i, id) in AxisId::ALL.into_iter().enumerate() {
+            let park = self.park_deg[i];
+            let a = self.axis_mut(id);
+            let name = a.config().name.clone();
+            let step = async {
+                a.enable().await?;
+                a.move_to(park).await
+            };
+            match tokio::time::timeout_at(deadline, step).await {
+                Ok(Ok(_)) => {}
+                Ok(Err(e)) => {
+                    report.parked = false;
+                    report
+                        .problems
+                        .push(format!("park {name}: {e}; disabled where it stands"));
+                }
+                Err(_) => {
+                    report.parked = false;
+                    report.problems.push(format!(
+                        "park {name}: not settled within the teardown bound of {:?}; disabled where it stands",
+                        bounds.park
+                    ));
+                }
+            }
+        }
+        for id in AxisId::ALL {
+            let a = self.axis_mut(id);
+            if let Err(e) = a.disable().await {
+                report
+                    .problems
+                    .push(format!("disable {}: {e}", a.config().name));
+            }
+        }
+        report
     }
 
     /// Change the failure policy.
@@ -185,7 +294,7 @@ impl Gimbal {
         to: f64,
         step: f64,
     ) -> Result<Vec<MoveReport>, AxisError> {
-        let targets = sweep_targets(from, to, step);
+        let targets = sweep_targets(from, to, step)?;
         for &t in &targets {
             self.axis(AxisId::StarPitch).check_target(t)?;
         }
@@ -211,7 +320,7 @@ impl Gimbal {
             Rotation::CounterClockwise => -1.0,
         };
         let total = 360.0 * f64::from(turns);
-        let targets: Vec<f64> = sweep_targets(0.0, total, step)
+        let targets: Vec<f64> = sweep_targets(0.0, total, step)?
             .into_iter()
             .skip(1)
             .map(|d| start + sign * d)
@@ -236,23 +345,76 @@ impl Gimbal {
     }
 }
 
-/// `from`, `from ± step`, …, `to` (the last step may be shorter). A zero or non-finite step
-/// gives just the two ends.
-pub fn sweep_targets(from: f64, to: f64, step: f64) -> Vec<f64> {
-    let span = to - from;
-    if !step.is_finite() || step == 0.0 || span == 0.0 {
-        return if span == 0.0 {
-            vec![from]
-        } else {
-            vec![from, to]
-        };
+/// The most positions a sweep may have.
+pub const MAX_SWEEP_POSITIONS: usize = 10_000;
+/// The finest sweep step, degrees (well below any encoder's resolution of a shaft).
+pub const MIN_SWEEP_STEP_DEG: f64 = 1e-4;
+
+/// A sweep that cannot be planned.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum SweepError {
+    /// A bound or the step is NaN or infinite.
+    #[error("the sweep {from}° … {to}° by {step}° needs finite numbers")]
+    NotFinite {
+        /// From.
+        from: f64,
+        /// To.
+        to: f64,
+        /// Step.
+        step: f64,
+    },
+    /// The step is not positive or finer than [`MIN_SWEEP_STEP_DEG`].
+    #[error("a sweep step of {step}° is not possible: give a step ≥ {MIN_SWEEP_STEP_DEG}°")]
+    Step {
+        /// Step.
+        step: f64,
+    },
+    /// More than [`MAX_SWEEP_POSITIONS`] positions.
+    #[error(
+        "the sweep {from}° … {to}° by {step}° has {positions:.0} positions, at most {MAX_SWEEP_POSITIONS}: use a larger step"
+    )]
+    TooManyPositions {
+        /// From.
+        from: f64,
+        /// To.
+        to: f64,
+        /// Step.
+        step: f64,
+        /// How many it would have.
+        positions: f64,
+    },
+}
+
+/// `from`, `from ± step`, …, `to` (the last step may be shorter). The numbers must be finite,
+/// the step positive and not finer than [`MIN_SWEEP_STEP_DEG`], and the sweep at most
+/// [`MAX_SWEEP_POSITIONS`] long.
+pub fn sweep_targets(from: f64, to: f64, step: f64) -> Result<Vec<f64>, SweepError> {
+    if !(from.is_finite() && to.is_finite() && step.is_finite()) {
+        return Err(SweepError::NotFinite { from, to, step });
     }
-    let n = (span.abs() / step.abs() - 1e-9).ceil() as usize;
-    let s = step.abs() * span.signum();
-    (0..n)
+    if !(step >= MIN_SWEEP_STEP_DEG) {
+        return Err(SweepError::Step { step });
+    }
+    let span = to - from;
+    if span == 0.0 {
+        return Ok(vec![from]);
+    }
+    let positions = (span.abs() / step - 1e-9).ceil() + 1.0;
+    if !(positions <= MAX_SWEEP_POSITIONS as f64) {
+        return Err(SweepError::TooManyPositions {
+            from,
+            to,
+            step,
+            positions,
+        });
+    }
+    let n = positions as usize - 1;
+    let s = step * span.signum();
+    Ok((0..n)
         .map(|k| from + s * k as f64)
         .chain(std::iter::once(to))
-        .collect()
+        .collect())
 }
 
 #[cfg(test)]
@@ -261,12 +423,29 @@ mod tests {
 
     #[test]
     fn sweeps() {
-        let t = sweep_targets(-80.0, 80.0, 10.0);
+        let t = sweep_targets(-80.0, 80.0, 10.0).unwrap();
         assert_eq!(t.len(), 17);
         assert_eq!((t[0], t[8], t[16]), (-80.0, 0.0, 80.0));
-        assert_eq!(sweep_targets(0.0, 25.0, 10.0), vec![0.0, 10.0, 20.0, 25.0]);
-        assert_eq!(sweep_targets(10.0, 0.0, 5.0), vec![10.0, 5.0, 0.0]);
-        assert_eq!(sweep_targets(1.0, 1.0, 5.0), vec![1.0]);
+        assert_eq!(
+            sweep_targets(0.0, 25.0, 10.0).unwrap(),
+            vec![0.0, 10.0, 20.0, 25.0]
+        );
+        assert_eq!(sweep_targets(10.0, 0.0, 5.0).unwrap(), vec![10.0, 5.0, 0.0]);
+        assert_eq!(sweep_targets(1.0, 1.0, 5.0).unwrap(), vec![1.0]);
+    }
+
+    /// `sweep --step 1e-300` panicked, `1e-9` aborted, `inf` was accepted (issue 12).
+    #[test]
+    fn hostile_steps_are_refused() {
+        for step in [1e-300, 1e-9, 0.0, -1.0, f64::NAN, f64::INFINITY] {
+            assert!(sweep_targets(-80.0, 80.0, step).is_err(), "{step}");
+        }
+        assert!(matches!(
+            sweep_targets(-80.0, 80.0, 1e-3),
+            Err(SweepError::TooManyPositions { .. })
+        ));
+        assert!(sweep_targets(f64::NEG_INFINITY, 80.0, 1.0).is_err());
+        assert_eq!(sweep_targets(0.0, 1.0, 1e-4).unwrap().len(), 10_001);
     }
 
     #[test]

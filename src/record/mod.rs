@@ -86,7 +86,7 @@ use writer::{Cmd, DurableFile, WriterThread};
 pub use tools::{
     AttachmentInfo, ChannelInfo, Diagnostic, Info, Kind, MetadataInfo, RecordedMessage,
     RecoverReport, Report, Severity, doctor, info, read_attachment, read_messages, read_typed,
-    recover,
+    recover, recover_bytes,
 };
 
 /// Errors of the recorder and the tools.

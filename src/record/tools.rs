@@ -830,8 +830,8 @@ impl fmt::Display for RecoverReport {
     }
 }
 
-struct Sink<'c> {
-    writer: mcap::Writer<std::io::BufWriter<std::fs::File>>,
+struct Sink<'c, W: std::io::Write + std::io::Seek> {
+    writer: mcap::Writer<W>,
     catalog: &'c Catalog,
     schemas: BTreeSet<u16>,
     channels: BTreeSet<u16>,
@@ -843,7 +843,7 @@ struct Sink<'c> {
     error: Option<mcap::McapError>,
 }
 
-impl Sink<'_> {
+impl<W: std::io::Write + std::io::Seek> Sink<'_, W> {
     fn ensure_schema(&mut self, id: u16) -> Result<bool, mcap::McapError> {
         if id == 0 || self.schemas.contains(&id) {
             return Ok(true);
@@ -919,7 +919,7 @@ impl Sink<'_> {
     }
 }
 
-impl Visitor for Sink<'_> {
+impl<W: std::io::Write + std::io::Seek> Visitor for Sink<'_, W> {
     fn record(&mut self, loc: Loc, record: Record<'_>) {
         if loc.in_summary || self.error.is_some() {
             return;
@@ -953,13 +953,35 @@ pub fn recover(
             ),
         });
     }
-    let catalog = Catalog::of(&buf);
     let part = part_path(output);
     let create_error = |source| RecordError::Create {
         path: part.clone(),
         source,
     };
     let file = std::fs::File::create(&part).map_err(create_error)?;
+    let (file, mut report) = recover_into(&buf, std::io::BufWriter::new(file))?;
+    let file = file
+        .into_inner()
+        .map_err(|e| RecordError::Write(e.into_error()))?;
+    file.sync_all().map_err(RecordError::Write)?;
+    drop(file);
+    std::fs::rename(&part, output).map_err(RecordError::Write)?;
+    report.input = input.to_owned();
+    report.output = output.to_owned();
+    Ok(report)
+}
+
+/// [`recover`] in memory: the recovered file's bytes and the report (without paths).
+pub fn recover_bytes(buf: &[u8]) -> Result<(Vec<u8>, RecoverReport), RecordError> {
+    let (cursor, report) = recover_into(buf, std::io::Cursor::new(Vec::new()))?;
+    Ok((cursor.into_inner(), report))
+}
+
+fn recover_into<W: std::io::Write + std::io::Seek>(
+    buf: &[u8],
+    out: W,
+) -> Result<(W, RecoverReport), RecordError> {
+    let catalog = Catalog::of(buf);
     let writer = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         .compression_threads(0)
@@ -970,7 +992,7 @@ pub fn recover(
                 .as_ref()
                 .map_or(String::new(), |h| h.profile.clone()),
         )
-        .create(std::io::BufWriter::new(file))?;
+        .create(out)?;
     let mut sink = Sink {
         writer,
         catalog: &catalog,
@@ -983,21 +1005,13 @@ pub fn recover(
         last_time: None,
         error: None,
     };
-    scan(&buf, &mut sink);
+    scan(buf, &mut sink);
     if let Some(e) = sink.error.take() {
         return Err(e.into());
     }
     let summary = sink.writer.finish()?;
     let channels = summary.channels.len();
-    let file = sink
-        .writer
-        .into_inner()
-        .into_inner()
-        .map_err(|e| RecordError::Write(e.into_error()))?;
-    file.sync_all().map_err(RecordError::Write)?;
-    drop(file);
-    std::fs::rename(&part, output).map_err(RecordError::Write)?;
-
+    let out = sink.writer.into_inner();
     let damaged: Vec<&ChunkSeen> = catalog.chunks.iter().filter(|c| !c.ok).collect();
     // Every byte not in a record that passed its checks (nor a magic) is lost.
     let bytes_lost = buf.len() as u64 - catalog.end.used_bytes.min(buf.len() as u64);
@@ -1020,9 +1034,9 @@ pub fn recover(
         messages_lost_known = stats.message_count.saturating_sub(sink.messages);
         lost_count_unknown = false;
     }
-    Ok(RecoverReport {
-        input: input.to_owned(),
-        output: output.to_owned(),
+    let report = RecoverReport {
+        input: PathBuf::new(),
+        output: PathBuf::new(),
         messages_recovered: sink.messages,
         metadata_recovered: sink.metadata,
         attachments_recovered: sink.attachments,
@@ -1033,7 +1047,8 @@ pub fn recover(
         last_recovered_log_time: sink.last_time,
         input_finished: catalog.end.finished,
         damage: catalog.problems.clone(),
-    })
+    };
+    Ok((out, report))
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -181,5 +181,6 @@ pub fn gimbal_config(cfg: &BenchConfig) -> crate::gimbal::GimbalConfig {
             a.star_azimuth.park_deg,
             a.star_pitch.park_deg,
         ],
+        plan_deg: crate::config::validate::planned_targets(cfg),
     }
 }

@@ -27,6 +27,7 @@ pub fn gimbal_config() -> GimbalConfig {
         star_azimuth: fast(AxisConfig::star_azimuth()),
         star_pitch: fast(AxisConfig::star_pitch()),
         park_deg: [0.0; 3],
+        plan_deg: Default::default(),
     }
 }
 
