@@ -26,7 +26,8 @@ pub struct ExchangeBytes {
 fn request_bytes<R: Request>(r: &R, t: &TheodoliteConfig) -> usize {
     let line = RequestFrame {
         rpc: R::RPC,
-        trid: t.transaction_ids.then_some(TYPICAL_TRID),
+        // The client always sends transaction ids.
+        trid: Some(TYPICAL_TRID),
         crc: t.crc,
         params: r.params(),
     }
@@ -37,11 +38,7 @@ fn request_bytes<R: Request>(r: &R, t: &TheodoliteConfig) -> usize {
 fn reply_bytes(t: &TheodoliteConfig, params: &[Out]) -> usize {
     let h = ReplyHeader {
         rc_com: 0,
-        trid: if t.transaction_ids {
-            i64::from(TYPICAL_TRID)
-        } else {
-            0
-        },
+        trid: i64::from(TYPICAL_TRID),
         crc: t.crc,
         crc_xor: 0,
     };

@@ -247,9 +247,17 @@ impl DriveGuard {
                         }
                     }
                     if enabled {
-                        match g.park().await {
-                            Ok(_) => rep.parked = true,
-                            Err(e) => rep.problems.push(format!("park: {e}")),
+                        // A drive that never settles cannot hold the teardown: the park has a
+                        // bound, after which the axes are disabled where they stand.
+                        let bound = crate::gimbal::TeardownBounds::default().park;
+                        match tokio::time::timeout(bound, g.park()).await {
+                            Ok(Ok(_)) => rep.parked = true,
+                            Ok(Err(e)) => rep.problems.push(format!("park: {e}")),
+                            Err(_) => rep.problems.push(format!(
+                                "park did not finish within {} s: the axes are disabled where \
+                                 they stand",
+                                bound.as_secs()
+                            )),
                         }
                     }
                 }

@@ -78,11 +78,8 @@ pub async fn ad_hoc_sweep(args: &crate::cli::SweepArgs) -> Result<SweepSummary, 
             )));
         }
     }
-    let n = ((args.to - args.from).abs() / args.step).floor() as usize;
-    let dir_sign = if args.to >= args.from { 1.0 } else { -1.0 };
-    let positions: Vec<f64> = (0..=n)
-        .map(|k| args.from + dir_sign * args.step * k as f64)
-        .collect();
+    let positions = crate::gimbal::sweep_targets(args.from, args.to, args.step)
+        .map_err(|e| bad(format!("{e}: nothing was moved")))?;
     let out_root = args.out.clone().unwrap_or_else(|| cfg.output_dir.clone());
     let (_, dir) = new_run_folder(&out_root, &format!("sweep-{}", args.axis))?;
     let recorder = Recorder::create(dir.join("sweep.mcap"), RecorderOptions::default())?;
