@@ -11,11 +11,15 @@
 //!   three reported sigmas, 0.27 % for a correct σ and Gaussian errors), and the false-rejection
 //!   rate of the verdict for the default unit (within specification), per requirement;
 //! * the false-acceptance rate for a unit whose pitch-shaft tilt is 10 % over its limit, and for
-//!   one 1 % over it.
+//!   one 1 % over it (INDETERMINATE is not an acceptance).
+//!
+//! The figures before issue 10 came from this example at commit 745469d (without the coverage
+//! factor lines, which need the degrees of freedom).
 
 use shaftcal::config::BenchConfig;
 use shaftcal::procedure::evaluate::Evaluation;
 use shaftcal::procedure::requirements::Outcome;
+use shaftcal::procedure::uncertainty::{ALPHA_3SIGMA, coverage_factor};
 use shaftcal::simbench::direct::run_direct;
 
 fn config() -> BenchConfig {
@@ -44,13 +48,14 @@ fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len() as f64
 }
 
-/// Errors and reported sigmas of the offsets: (ρx, ρy, ΔH_z), arcsec.
-fn offset_errors(e: &Evaluation, truth: [f64; 3]) -> [(f64, f64); 3] {
+/// Errors, reported sigmas and 99.73 % coverage factors of the offsets: (ρx, ρy, ΔH_z), arcsec.
+fn offset_errors(e: &Evaluation, truth: [f64; 3]) -> [(f64, f64, f64); 3] {
     let o = e.offsets.expect("offsets");
+    let k = coverage_factor(o.dof, ALPHA_3SIGMA);
     [
-        (o.rho_x_as - truth[0], o.rho_x_sigma_as),
-        (o.rho_y_as - truth[1], o.rho_y_sigma_as),
-        ((o.dh_z_deg - truth[2]) * 3600.0, o.dh_sigma_as),
+        (o.rho_x_as - truth[0], o.rho_x_sigma_as, k),
+        (o.rho_y_as - truth[1], o.rho_y_sigma_as, k),
+        ((o.dh_z_deg - truth[2]) * 3600.0, o.dh_sigma_as, k),
     ]
 }
 
@@ -85,7 +90,7 @@ fn main() {
     println!("== plan.sets = 1, default unit, {seeds} seeds");
     let one = runs(&base, seeds, |c| c.plan.sets = 1);
     for (k, name) in ["rho_x", "rho_y", "dH_z"].iter().enumerate() {
-        let errs: Vec<(f64, f64)> = one
+        let errs: Vec<(f64, f64, f64)> = one
             .iter()
             .map(|e| offset_errors(e, truth.calib)[k])
             .collect();
@@ -103,16 +108,21 @@ fn main() {
     println!("== default plan, default unit (within specification), {seeds} seeds");
     let def = runs(&base, seeds, |_| {});
     let mut beyond_off = 0;
+    let mut beyond_off_k = 0;
     let mut n_off = 0;
     for e in &def {
-        for (err, s) in offset_errors(e, truth.calib) {
+        for (err, s, k) in offset_errors(e, truth.calib) {
             n_off += 1;
             if err.abs() > 3.0 * s {
                 beyond_off += 1;
             }
+            if err.abs() > k * s {
+                beyond_off_k += 1;
+            }
         }
     }
     let mut beyond_tilt = 0;
+    let mut beyond_tilt_k = 0;
     let mut n_tilt = 0;
     for e in &def {
         let est = [
@@ -129,6 +139,10 @@ fn main() {
                 if (t.value_as[k] - want[k]).abs() > 3.0 * t.sigma_as[k] {
                     beyond_tilt += 1;
                 }
+                let kt = coverage_factor(t.dof, ALPHA_3SIGMA);
+                if (t.value_as[k] - want[k]).abs() > kt * t.sigma_as[k] {
+                    beyond_tilt_k += 1;
+                }
             }
         }
     }
@@ -139,6 +153,14 @@ fn main() {
     println!(
         "tilt components beyond 3 reported sigma: {beyond_tilt} of {n_tilt} ({:.2} %; 0.27 % expected)",
         100.0 * beyond_tilt as f64 / n_tilt as f64
+    );
+    println!(
+        "offsets beyond k(nu) reported sigma (the 99.73 % coverage factor of their dof): {beyond_off_k} of {n_off} ({:.2} %)",
+        100.0 * beyond_off_k as f64 / n_off as f64
+    );
+    println!(
+        "tilt components beyond k(nu) reported sigma: {beyond_tilt_k} of {n_tilt} ({:.2} %)",
+        100.0 * beyond_tilt_k as f64 / n_tilt as f64
     );
     rejection(&def, "within specification");
 
@@ -152,6 +174,11 @@ fn main() {
             c.sim.as_mut().expect("[sim]").truth.eps_theta_as = [0.0, over * limit];
         });
         let accepted = out.iter().filter(|e| e.verdict == Outcome::Pass).count();
+        let indeterminate = out
+            .iter()
+            .filter(|e| e.verdict == Outcome::Indeterminate)
+            .count();
+        println!("verdict INDETERMINATE (not accepted) in {indeterminate} of {seeds} runs");
         let tilt_pass = out
             .iter()
             .filter(|e| {

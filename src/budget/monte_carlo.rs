@@ -143,6 +143,16 @@ fn evaluate(
 
 /// Run `cfg.monte_carlo.draws` draws on `threads` threads. `cfg` must be validated.
 pub fn run(cfg: &BudgetConfig, threads: usize) -> MonteCarlo {
+    run_with(cfg, threads, |index| draw_params(cfg, index))
+}
+
+/// [`run`] with the parameters of draw `index` from `draw` (e.g. correlated draws from a
+/// covariance, docs/method/uncertainty.md §6).
+pub fn run_with(
+    cfg: &BudgetConfig,
+    threads: usize,
+    draw: impl Fn(u64) -> ParamsArcsec + Sync,
+) -> MonteCarlo {
     let draws = cfg.monte_carlo.draws;
     let schedule = cfg
         .reference_schedule()
@@ -176,10 +186,11 @@ pub fn run(cfg: &BudgetConfig, threads: usize) -> MonteCarlo {
         {
             let poses = &poses;
             let carrier = &carrier;
+            let draw = &draw;
             scope.spawn(move || {
                 for (j, (h, l)) in hs.iter_mut().zip(ls.iter_mut()).enumerate() {
                     let index = (t * chunk + j) as u64;
-                    let (mh, ml) = evaluate(&draw_params(cfg, index), carrier, poses);
+                    let (mh, ml) = evaluate(&draw(index), carrier, poses);
                     *h = rad_to_as(mh);
                     *l = rad_to_as(ml);
                 }

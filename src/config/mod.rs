@@ -6,6 +6,7 @@
 //! says what to do.
 
 pub mod bench_time;
+pub mod decision;
 pub mod span;
 pub mod validate;
 
@@ -65,6 +66,9 @@ pub struct BenchConfig {
     /// Optional 1-sigma limits the plan must reach (`shaftcal plan`).
     #[serde(default)]
     pub sigma_limits: bench_time::SigmaLimits,
+    /// The theodolites' configured reading noise (docs/method/uncertainty.md).
+    #[serde(default)]
+    pub instrument_noise: Option<decision::InstrumentNoise>,
 }
 
 fn default_output_dir() -> PathBuf {
@@ -338,6 +342,8 @@ pub struct Limits {
     pub predicted_level_as: f64,
     /// Repeatability of the offsets ΔH, ρx, ρy between steps 4–5 and their repeat (V2).
     pub calib_repeat_as: f64,
+    /// The decision rules (docs/method/uncertainty.md).
+    pub decision: decision::DecisionConfig,
 }
 
 impl Default for Limits {
@@ -354,6 +360,7 @@ impl Default for Limits {
             predicted_heading_as: 5.0,
             predicted_level_as: 5.0,
             calib_repeat_as: 3.0,
+            decision: decision::DecisionConfig::default(),
         }
     }
 }
@@ -825,6 +832,7 @@ impl BenchConfig {
                 );
             }
         }
+        decision::validate(self)?;
         match (&self.sim, self.backend) {
             (None, Backend::Sim) => {
                 return err(

@@ -6,6 +6,7 @@ use serde::Serialize;
 use shaftcal_sim::model::rot::{AS_PER_RAD, rad_to_as};
 
 use super::reduce::r2;
+use super::uncertainty::{Dof, Quantity, Source};
 use crate::calibration::{AzimuthFit, AzimuthFitOptions, FitError, fit_azimuth_tilt};
 
 /// A sweep fitted with the circle model `u(a) = c + R2(a) r + d t`, outliers removed.
@@ -23,6 +24,9 @@ pub struct CircleFit {
     pub sigma_center_as: [f64; 2],
     /// A-posteriori noise of one reading component, arcsec.
     pub sigma_reading_as: f64,
+    /// Degrees of freedom of `sigma_reading_as` (and of every σ from this fit): readings
+    /// components used minus parameters, `2 n − 6`.
+    pub dof: f64,
     /// RMS of the residuals of the positions kept, arcsec.
     pub rms_as: f64,
     /// Condition number of the design.
@@ -146,6 +150,7 @@ pub fn circle_fit(
         ],
         sigma_center_as: [s * fit.sigma_unit[0], s * fit.sigma_unit[1]],
         sigma_reading_as: s,
+        dof: m.saturating_sub(p) as f64,
         rms_as: fit.rms,
         cond: fit.cond,
         n_used: kept.len(),
@@ -161,16 +166,48 @@ pub fn circle_fit(
 pub struct Estimate2 {
     /// Value.
     pub value_as: [f64; 2],
-    /// 1-sigma per component.
+    /// 1-sigma per component (standard uncertainty).
     pub sigma_as: [f64; 2],
     /// Covariance, arcsec².
     pub cov_as2: [[f64; 2]; 2],
+    /// Degrees of freedom of the covariance (`null`: infinite, a configured σ).
+    pub dof: Dof,
+    /// Where the covariance comes from.
+    pub source: Source,
 }
 
 impl Estimate2 {
+    /// An estimate from its value and covariance.
+    pub fn new(value_as: [f64; 2], cov_as2: [[f64; 2]; 2], dof: Dof, source: Source) -> Self {
+        Estimate2 {
+            value_as,
+            sigma_as: [cov_as2[0][0].sqrt(), cov_as2[1][1].sqrt()],
+            cov_as2,
+            dof,
+            source,
+        }
+    }
+
     /// Magnitude of the value.
     pub fn magnitude_as(&self) -> f64 {
         self.value_as[0].hypot(self.value_as[1])
+    }
+
+    /// The magnitude with its standard uncertainty, linearised: `u² = tᵀ Σ t / |t|²`; below
+    /// three sigma of magnitude (where the linearisation fails) the larger component sigma.
+    pub fn magnitude(&self) -> Quantity {
+        let m = self.magnitude_as();
+        let largest = self.sigma_as[0].max(self.sigma_as[1]);
+        let u = if m > 3.0 * largest {
+            let t = self.value_as;
+            let c = self.cov_as2;
+            ((t[0] * t[0] * c[0][0] + 2.0 * t[0] * t[1] * c[0][1] + t[1] * t[1] * c[1][1])
+                / (m * m))
+                .sqrt()
+        } else {
+            largest
+        };
+        Quantity::new(m, u, self.dof, self.source)
     }
 }
 
@@ -181,11 +218,12 @@ pub fn azimuth_tilt(fit: &CircleFit, psi: f64, mu_as: [f64; 2]) -> Estimate2 {
     let (s, c) = (-psi).sin_cos();
     let rot = [[c, -s], [s, c]];
     let cov = rotate_cov(&rot, &fit.cov_r_as2);
-    Estimate2 {
-        value_as: [mu_as[0] - rr[0], mu_as[1] - rr[1]],
-        sigma_as: [cov[0][0].sqrt(), cov[1][1].sqrt()],
-        cov_as2: cov,
-    }
+    Estimate2::new(
+        [mu_as[0] - rr[0], mu_as[1] - rr[1]],
+        cov,
+        Some(fit.dof),
+        Source::Data,
+    )
 }
 
 /// `(κ, i)` from the end-face sweep of step 8: `î = −r̂_1`, `κ̂ = σ_xy − r̂_2`.
@@ -193,14 +231,16 @@ pub fn pitch_tilt(fit: &CircleFit, sigma_xy_as: f64) -> Estimate2 {
     let c = fit.cov_r_as2;
     // (κ, i) = (σ − r2, −r1): a swap with sign changes; the covariance swaps accordingly.
     let cov = [[c[1][1], c[1][0]], [c[0][1], c[0][0]]];
-    Estimate2 {
-        value_as: [sigma_xy_as - fit.radius_as[1], -fit.radius_as[0]],
-        sigma_as: [cov[0][0].sqrt(), cov[1][1].sqrt()],
-        cov_as2: cov,
-    }
+    Estimate2::new(
+        [sigma_xy_as - fit.radius_as[1], -fit.radius_as[0]],
+        cov,
+        Some(fit.dof),
+        Source::Data,
+    )
 }
 
-fn rotate_cov(r: &[[f64; 2]; 2], c: &[[f64; 2]; 2]) -> [[f64; 2]; 2] {
+/// `R C Rᵀ` for a 2×2 rotation `r`.
+pub fn rotate_cov(r: &[[f64; 2]; 2], c: &[[f64; 2]; 2]) -> [[f64; 2]; 2] {
     let mut out = [[0.0; 2]; 2];
     for i in 0..2 {
         for j in 0..2 {

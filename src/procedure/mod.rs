@@ -6,6 +6,8 @@ pub mod coverage;
 pub mod estimate;
 pub mod evaluate;
 pub mod measure;
+pub mod predict;
 pub mod reduce;
 pub mod report;
 pub mod requirements;
+pub mod uncertainty;

@@ -85,11 +85,20 @@ pub enum Outcome {
     Skip,
     /// Never reached.
     NotRun,
+    /// Measured within the guard band of its limit: neither accepted nor rejected.
+    Indeterminate,
 }
 
 impl Outcome {
-    const NAMES: [&'static str; 7] = [
-        "PASS", "FAIL", "ERROR", "ABORTED", "TIMEOUT", "SKIP", "NOT_RUN",
+    const NAMES: [&'static str; 8] = [
+        "PASS",
+        "FAIL",
+        "ERROR",
+        "ABORTED",
+        "TIMEOUT",
+        "SKIP",
+        "NOT_RUN",
+        "INDETERMINATE",
     ];
 }
 

@@ -12,6 +12,7 @@ pub(crate) fn to_record_outcome(o: Outcome) -> record::messages::Outcome {
         Outcome::Fail => record::messages::Outcome::Fail,
         Outcome::Error => record::messages::Outcome::Error,
         Outcome::Aborted => record::messages::Outcome::Aborted,
+        Outcome::Indeterminate => record::messages::Outcome::Indeterminate,
     }
 }
 

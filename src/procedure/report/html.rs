@@ -125,6 +125,7 @@ fn summary(header: &RunHeader, e: &Evaluation) -> Markup {
                 Outcome::Fail => p { b { (failed.len()) " of " (e.requirements.len()) " requirements failed:" } }
                 Outcome::Error => p { b { "The run ended on an error; it cannot be signed off as calibrated." } }
                 Outcome::Aborted => p { b { "The run was aborted by the operator; it cannot be signed off as calibrated." } }
+                Outcome::Indeterminate => p { b { "A measured value lies within the guard band of its limit: neither accepted nor rejected." } }
             }
             @if let Some(why) = &header.stop_reason {
                 p { "Why the run stopped: " (why) }

@@ -127,6 +127,7 @@ fn verdict_of(r: &Requirement) -> Option<(&'static str, &'static str)> {
         Outcome::Error if incomplete => Some(("error", "incomplete_sweep")),
         Outcome::Error => Some(("error", "not_measured")),
         Outcome::Aborted => Some(("error", "aborted")),
+        Outcome::Indeterminate => Some(("failure", "indeterminate")),
     }
 }
 
