@@ -10,13 +10,15 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex, PoisonError, RwLock};
 use std::time::Duration;
 
-use tokio::sync::{Notify, broadcast, mpsc, oneshot, watch};
+use tokio::sync::{broadcast, mpsc, oneshot, watch};
 use tokio::time::Instant;
 
 use super::emcy::Emcy;
 use super::nmt::{HeartbeatConsumer, HeartbeatEvent, NmtCommand, NmtState};
 use super::sdo::{AbortCode, Address, Direction, Progress, Transfer};
 use super::{Message, NodeId, cob};
+use futures::FutureExt as _;
+
 use crate::can::{BusError, CanBus, CanRx, CanTx, Frame};
 
 /// Master settings.
@@ -125,7 +127,21 @@ pub enum MasterEvent {
     },
     /// The transport closed; no more frames will arrive.
     LinkClosed,
+    /// This process was not scheduled for `late` (a stalled host: load, swapping, a debugger):
+    /// the watchdog woke that much after its deadline. Frames received meanwhile were processed
+    /// before any heartbeat was judged, so a stall alone never loses a drive.
+    HostStall {
+        /// Time since start when the stall was noticed.
+        time: Duration,
+        /// How late the watchdog woke.
+        late: Duration,
+    },
 }
+
+/// The watchdog wakes at least this often, to notice host stalls.
+const STALL_TICK: Duration = Duration::from_millis(100);
+/// A wake-up this late is reported as a host stall.
+pub const HOST_STALL: Duration = Duration::from_millis(200);
 
 /// The master's view of one node's link.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -249,7 +265,6 @@ struct Inner {
     nodes: RwLock<HashMap<NodeId, Arc<NodeSlot>>>,
     records: broadcast::Sender<FrameRecord>,
     events: broadcast::Sender<MasterEvent>,
-    hb_changed: Notify,
 }
 
 impl Inner {
@@ -328,7 +343,6 @@ impl Inner {
                     }
                     _ => {}
                 }
-                self.hb_changed.notify_one();
             }
             Message::Emcy(node, data) => match Emcy::decode(data) {
                 Ok(emcy) => {
@@ -357,6 +371,45 @@ impl Inner {
             }
             _ => {}
         }
+    }
+
+    /// Handle one receive result; false once the link is closed.
+    fn received(&self, r: Result<Frame, BusError>) -> bool {
+        match r {
+            Ok(frame) => self.dispatch(&frame),
+            Err(e) if e.is_fatal() => {
+                tracing::error!(%e, "CAN link closed");
+                for slot in self
+                    .nodes
+                    .read()
+                    .unwrap_or_else(PoisonError::into_inner)
+                    .values()
+                {
+                    slot.health.send_modify(|h| h.link_closed = true);
+                }
+                self.event(MasterEvent::LinkClosed);
+                return false;
+            }
+            Err(e) => self.event(MasterEvent::Bus {
+                error: e.to_string(),
+            }),
+        }
+        true
+    }
+
+    /// The earliest heartbeat deadline of any node.
+    fn next_deadline(&self) -> Option<Duration> {
+        self.nodes
+            .read()
+            .unwrap_or_else(PoisonError::into_inner)
+            .values()
+            .filter_map(|s| {
+                s.heartbeat
+                    .lock()
+                    .unwrap_or_else(PoisonError::into_inner)
+                    .deadline()
+            })
+            .min()
     }
 
     fn watchdog_poll(&self) -> Option<Duration> {
@@ -430,7 +483,6 @@ impl Master {
             start: Instant::now(),
             tx,
             nodes: RwLock::new(HashMap::new()),
-            hb_changed: Notify::new(),
         });
         let w = inner.clone();
         let writer = tokio::spawn(async move {
@@ -446,50 +498,54 @@ impl Master {
                 }
             }
         });
+        // One task receives, dispatches and watches the heartbeats, so that the watchdog never
+        // judges a node while frames it already received wait unprocessed (after a stall of
+        // this process, say): receiving comes first, and before any verdict every frame that
+        // is ready is dispatched.
         let d = inner.clone();
         let dispatcher = tokio::spawn(async move {
+            let mut tick = Instant::now() + STALL_TICK;
             loop {
-                match can_rx.recv().await {
-                    Ok(frame) => d.dispatch(&frame),
-                    Err(e) if e.is_fatal() => {
-                        tracing::error!(%e, "CAN link closed");
-                        for slot in d
-                            .nodes
-                            .read()
-                            .unwrap_or_else(PoisonError::into_inner)
-                            .values()
-                        {
-                            slot.health.send_modify(|h| h.link_closed = true);
-                        }
-                        d.event(MasterEvent::LinkClosed);
-                        break;
+                let now = Instant::now();
+                if now >= tick {
+                    let late = now - tick;
+                    if late >= HOST_STALL {
+                        tracing::warn!(?late, "host stall: this process was not scheduled");
+                        d.event(MasterEvent::HostStall {
+                            time: d.now(),
+                            late,
+                        });
                     }
-                    Err(e) => d.event(MasterEvent::Bus {
-                        error: e.to_string(),
-                    }),
+                    tick = now + STALL_TICK;
                 }
-            }
-        });
-        let h = inner.clone();
-        let watchdog = tokio::spawn(async move {
-            loop {
-                let next = h.watchdog_poll();
-                let notified = h.hb_changed.notified();
-                match next {
-                    Some(d) => {
-                        tokio::select! {
-                            _ = notified => {}
-                            _ = tokio::time::sleep_until(h.start + d) => {}
+                let wake = d.next_deadline().map_or(tick, |n| (d.start + n).min(tick));
+                tokio::select! {
+                    biased;
+                    r = can_rx.recv() => {
+                        if !d.received(r) {
+                            break;
                         }
                     }
-                    None => notified.await,
+                    _ = tokio::time::sleep_until(wake) => {
+                        let mut open = true;
+                        while let Some(r) = tokio::task::unconstrained(can_rx.recv()).now_or_never() {
+                            open = d.received(r);
+                            if !open {
+                                break;
+                            }
+                        }
+                        d.watchdog_poll();
+                        if !open {
+                            break;
+                        }
+                    }
                 }
             }
         });
         (
             Self { inner },
             MasterTasks {
-                handles: vec![writer, dispatcher, watchdog],
+                handles: vec![writer, dispatcher],
             },
         )
     }
@@ -788,6 +844,52 @@ mod tests {
             .await
             .unwrap();
         health.wait_for(|h| !h.heartbeat_lost).await.unwrap();
+    }
+
+    /// Issue 12: a stall of the whole process (1.2 s) while a drive kept sending: its heartbeat
+    /// waits behind a backlog of other frames. The drive is not lost; the stall is reported.
+    #[tokio::test(start_paused = true)]
+    async fn a_stalled_host_is_not_a_silent_drive() {
+        let bus = MemBus::default();
+        let (mut tx, _rx) = bus.port().split();
+        let (m, _t) = Master::start(bus.port(), MasterConfig::default());
+        m.register(n5());
+        let mut events = m.events();
+        for _ in 0..3 {
+            tx.send(NmtState::Operational.heartbeat(n5()))
+                .await
+                .unwrap();
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        // What the drive sent while this process was not scheduled: TPDOs every 1 ms and its
+        // heartbeats every 100 ms, all waiting to be read when the process runs again.
+        for k in 0..1200u32 {
+            tx.send(Frame::standard(0x185, &k.to_le_bytes()).unwrap())
+                .await
+                .unwrap();
+            if k % 100 == 99 {
+                tx.send(NmtState::Operational.heartbeat(n5()))
+                    .await
+                    .unwrap();
+            }
+        }
+        tokio::time::advance(Duration::from_millis(1200)).await;
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        let (mut lost, mut stall) = (false, None);
+        while let Ok(e) = events.try_recv() {
+            match e {
+                MasterEvent::HeartbeatLost { .. } => lost = true,
+                MasterEvent::HostStall { late, .. } => stall = Some(late),
+                _ => {}
+            }
+        }
+        assert!(
+            !lost,
+            "a drive whose heartbeats were queued was declared lost"
+        );
+        assert!(!m.health(n5()).borrow().heartbeat_lost);
+        let late = stall.expect("the stall is reported");
+        assert!(late >= Duration::from_millis(1000), "{late:?}");
     }
 
     #[tokio::test(start_paused = true)]
