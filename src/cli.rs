@@ -49,6 +49,10 @@ pub enum Command {
         /// Also propose the quickest plan that meets every 1-sigma limit.
         #[arg(long)]
         optimise: bool,
+        /// Time the simulated bench instead of real hardware (instant operator, the simulated
+        /// instruments' motor times, motion at `sim.time_scale`).
+        #[arg(long)]
+        simulated: bool,
     },
     /// The simulated bench.
     #[command(subcommand)]

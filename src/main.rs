@@ -35,8 +35,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             config,
             json,
             optimise,
+            simulated,
         } => {
-            let out = shaftcal::plan::command(&config, json, optimise)?;
+            let out = shaftcal::plan::command(&config, json, optimise, simulated)?;
             print!("{}", out.text);
             Ok(ExitCode::from(u8::from(!out.limits_met)))
         }

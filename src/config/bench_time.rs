@@ -99,3 +99,36 @@ pub fn validate(
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::config::BenchConfig;
+
+    const DEFAULT: &str = include_str!("../../bench-configs/default.toml");
+
+    #[test]
+    fn defaults_and_bad_values_are_located() {
+        let cfg = BenchConfig::from_toml(DEFAULT, "d.toml").unwrap();
+        assert_eq!(cfg.bench_time.setup_s, 180.0);
+        assert!(!cfg.bench_time.motion_while_reading);
+        assert_eq!(cfg.theodolites["T1"].face_change_s, 4.5);
+        assert_eq!(cfg.sigma_limits.offset_as, None);
+        let text = format!("{DEFAULT}\n[bench_time]\nsetup_s = -5.0\n");
+        let e = BenchConfig::from_toml(&text, "x.toml")
+            .unwrap_err()
+            .to_string();
+        let line = text.lines().position(|l| l.starts_with("setup_s")).unwrap() + 1;
+        assert!(e.starts_with(&format!("x.toml:{line}:")), "{e}");
+        assert!(e.contains("bench_time.setup_s"), "{e}");
+        let text = DEFAULT.replacen("[theodolites.T2]", "[theodolites.T2]\nmeasure_s = -1.0", 1);
+        let e = BenchConfig::from_toml(&text, "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("theodolites.T2.measure_s"), "{e}");
+        let text = format!("{DEFAULT}\n[sigma_limits]\noffset_as = 0.0\n");
+        let e = BenchConfig::from_toml(&text, "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("sigma_limits.offset_as"), "{e}");
+    }
+}

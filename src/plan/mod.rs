@@ -84,6 +84,9 @@ pub enum PlanError {
     /// The plan's sweeps do not determine their parameters.
     #[error(transparent)]
     Sigma(#[from] sigma::SigmaError),
+    /// `--simulated` on a configuration without a simulated bench.
+    #[error("--simulated needs a [sim] table in the configuration")]
+    NoSim,
     /// The JSON could not be written.
     #[error("cannot write the plan as JSON: {0}")]
     Json(#[from] serde_json::Error),
@@ -99,13 +102,17 @@ pub struct CommandOutput {
     pub limits_met: bool,
 }
 
-/// `shaftcal plan CONFIG [--json] [--optimise]`.
+/// `shaftcal plan CONFIG [--json] [--optimise] [--simulated]`.
 pub fn command(
     config: &std::path::Path,
     json: bool,
     optimise: bool,
+    simulated: bool,
 ) -> Result<CommandOutput, PlanError> {
-    let cfg = BenchConfig::from_file(config)?;
+    let mut cfg = BenchConfig::from_file(config)?;
+    if simulated {
+        cfg = timing::as_simulated(&cfg).ok_or(PlanError::NoSim)?;
+    }
     let report = PlanReport::new(&cfg)?;
     let proposed = if optimise {
         optimise::optimise(&cfg)

@@ -104,6 +104,37 @@ impl Breakdown {
     }
 }
 
+/// The configuration whose plan times the simulated bench (`backend = "sim"`): the simulated
+/// operator acts at once, the simulated instruments turn at their motor rate and measure at
+/// once, motion runs `sim.time_scale` times faster; the settle dwell (timed by the driver) and
+/// the wire (emulated at the configured baud rate) are not scaled. `None` without a `[sim]`
+/// table.
+pub fn as_simulated(cfg: &BenchConfig) -> Option<BenchConfig> {
+    let scale = cfg.sim.as_ref()?.time_scale.max(1.0);
+    let device = shaftcal_sim::geocom::TheodoliteConfig::default();
+    let mut c = cfg.clone();
+    c.bench_time.setup_s = 0.0;
+    c.bench_time.relevel_s = 0.0;
+    c.bench_time.adjust_ins_s = 0.0;
+    for t in c.theodolites.values_mut() {
+        // A face change turns both circles by 180° at the slew rate, then settles.
+        t.face_change_s =
+            (std::f64::consts::PI / device.slew_rate.max(1e-9) + device.settle_time) / scale;
+        t.measure_s = device.measure_time / scale;
+        // The run sets each station on its target through the (simulated) operator.
+        t.positioning_s = 0.0;
+    }
+    for a in [
+        &mut c.axes.ins_azimuth,
+        &mut c.axes.star_azimuth,
+        &mut c.axes.star_pitch,
+    ] {
+        a.velocity_deg_s *= scale;
+        a.accel_deg_s2 *= scale * scale;
+    }
+    Some(c)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
