@@ -30,7 +30,7 @@ pub fn move_s(axis: &AxisConfig, from: f64, to: f64) -> f64 {
         + axis.settle_dwell_ms as f64 * 1e-3
 }
 
-/// One two-face measurement: two angle measurements, a face change, four exchanges on the wire, s.
+/// One two-face measurement: two angle measurements, a face change, five exchanges on the wire, s.
 pub fn two_face_s(t: &TheodoliteConfig) -> f64 {
     2.0 * t.measure_s + t.face_change_s + wire::two_face_wire_s(t)
 }
@@ -106,9 +106,9 @@ impl Breakdown {
 
 /// The configuration whose plan times the simulated bench (`backend = "sim"`): the simulated
 /// operator acts at once, the simulated instruments turn at their motor rate and measure at
-/// once, motion runs `sim.time_scale` times faster; the settle dwell (timed by the driver) and
-/// the wire (emulated at the configured baud rate) are not scaled. `None` without a `[sim]`
-/// table.
+/// once, motion runs `sim.time_scale` times faster and the run shortens the settle dwell by the
+/// same factor (to no less than 2 ms); the wire (emulated at the configured baud rate) is not
+/// scaled. `None` without a `[sim]` table.
 pub fn as_simulated(cfg: &BenchConfig) -> Option<BenchConfig> {
     let scale = cfg.sim.as_ref()?.time_scale.max(1.0);
     let device = shaftcal_sim::geocom::TheodoliteConfig::default();
@@ -131,6 +131,7 @@ pub fn as_simulated(cfg: &BenchConfig) -> Option<BenchConfig> {
     ] {
         a.velocity_deg_s *= scale;
         a.accel_deg_s2 *= scale * scale;
+        a.settle_dwell_ms = ((a.settle_dwell_ms as f64 / scale).ceil() as u64).max(2);
     }
     Some(c)
 }

@@ -46,7 +46,8 @@ fn reply_bytes(t: &TheodoliteConfig, params: &[Out]) -> usize {
 }
 
 /// The exchanges of one two-face measurement (`Client::measure_two_face`): angles in the first
-/// face, the face query, the face change, angles in the second face.
+/// face, the face query, the face change, the face query that verifies it, angles in the second
+/// face.
 pub fn two_face_exchanges(t: &TheodoliteConfig) -> Vec<ExchangeBytes> {
     // A complete angle reply: Hz, V, their accuracy and time, both inclines, their accuracy and
     // time, the face; values of typical length.
@@ -66,18 +67,20 @@ pub fn two_face_exchanges(t: &TheodoliteConfig) -> Vec<ExchangeBytes> {
         request: request_bytes(&GetAngle1(InclineMode::Measure), t),
         reply: reply_bytes(t, &angle),
     };
+    let get_face = ExchangeBytes {
+        rpc: "TMC_GetFace",
+        request: request_bytes(&GetFace, t),
+        reply: reply_bytes(t, &[Out::I(0)]),
+    };
     vec![
         get_angle.clone(),
-        ExchangeBytes {
-            rpc: "TMC_GetFace",
-            request: request_bytes(&GetFace, t),
-            reply: reply_bytes(t, &[Out::I(0)]),
-        },
+        get_face.clone(),
         ExchangeBytes {
             rpc: "AUT_ChangeFace",
             request: request_bytes(&ChangeFace(PosMode::Normal), t),
             reply: reply_bytes(t, &[]),
         },
+        get_face,
         get_angle,
     ]
 }
