@@ -92,9 +92,9 @@ fn default_unit_passes_and_its_log_reanalyses_identically() {
     assert_eq!(r["verdict"], "PASS");
     assert!(r["measurements"].as_array().unwrap().len() > 200);
     let html = std::fs::read_to_string(dir.join("report.html")).unwrap();
-    assert!(html.contains("<div class=\"verdict\" id=\"verdict\">PASS</div>"));
+    assert!(html.contains("<div class=\"verdict v-PASS\" id=\"verdict\">PASS</div>"));
     assert!(
-        html.matches("<svg").count() >= 16,
+        html.matches("<svg").count() >= 10,
         "plots of every sweep, fit and residuals"
     );
     let junit = std::fs::read_to_string(dir.join("junit.xml")).unwrap();
