@@ -134,13 +134,14 @@ fn main() {
             (e.eps_theta.expect("theta"), truth.eps_theta_as),
         ];
         for (t, want) in est {
-            for k in 0..2 {
+            for (k, w) in want.iter().enumerate() {
                 n_tilt += 1;
-                if (t.value_as[k] - want[k]).abs() > 3.0 * t.sigma_as[k] {
+                let err = (t.value_as[k] - w).abs();
+                if err > 3.0 * t.sigma_as[k] {
                     beyond_tilt += 1;
                 }
                 let kt = coverage_factor(t.dof, ALPHA_3SIGMA);
-                if (t.value_as[k] - want[k]).abs() > kt * t.sigma_as[k] {
+                if err > kt * t.sigma_as[k] {
                     beyond_tilt_k += 1;
                 }
             }
