@@ -135,7 +135,7 @@ fn summary(header: &RunHeader, e: &Evaluation) -> Markup {
                     @for r in &failed {
                         li {
                             b { (notation::display_name(&r.name)) } " "
-                            (notation::beyond(r).unwrap_or_else(|| r.detail.clone()))
+                            (notation::beyond(r).unwrap_or_else(|| notation::display_name(&r.detail)))
                             " (step " (r.step) ")"
                             @if r.detail.contains("incomplete sweep") {
                                 span class="incomplete" { " — from an incomplete sweep" }
@@ -148,7 +148,7 @@ fn summary(header: &RunHeader, e: &Evaluation) -> Markup {
                 p { (unmet.len()) " requirement" @if unmet.len() != 1 { "s" } " not decided:" }
                 ul {
                     @for r in &unmet {
-                        li { (notation::display_name(&r.name)) ": " (r.detail) }
+                        li { (notation::display_name(&r.name)) ": " (notation::display_name(&r.detail)) }
                     }
                 }
             }
