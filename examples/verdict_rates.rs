@@ -134,6 +134,7 @@ fn main() {
             (e.eps_theta.expect("theta"), truth.eps_theta_as),
         ];
         for (t, want) in est {
+            #[allow(clippy::needless_range_loop)] // k indexes three arrays alike
             for k in 0..2 {
                 n_tilt += 1;
                 if (t.value_as[k] - want[k]).abs() > 3.0 * t.sigma_as[k] {

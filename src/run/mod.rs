@@ -295,6 +295,7 @@ fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
 /// The fallible part of a run: connect, identify, acquire. Returns at the first error, on a signal
 /// or when a drive's link is lost (racing every wait, the operator's prompt included); the caller
 /// tears down after it.
+#[allow(clippy::too_many_arguments)]
 async fn body(
     cfg: &BenchConfig,
     recorder: &Recorder,
