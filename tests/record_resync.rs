@@ -267,3 +267,32 @@ fn info_refuses_a_file_that_is_not_mcap() {
     let i = info(&path).unwrap();
     assert_eq!(i.messages, 3000, "{i}");
 }
+
+/// Writes the seed of the `mcap_recover` fuzz target: a small recording made by the recorder
+/// (`cargo test --test record_resync -- --ignored write_fuzz_seed`).
+#[test]
+#[ignore = "writes fuzz/corpus/mcap_recover/recorder.mcap"]
+fn write_fuzz_seed() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("seed.mcap");
+    let options = RecorderOptions {
+        chunk_size: 1024,
+        backpressure: Backpressure::Block,
+        ..RecorderOptions::default()
+    };
+    let rec = Recorder::create(&path, options).unwrap();
+    let can = rec.channel::<CanFrame>().unwrap();
+    for i in 0u32..40 {
+        can.log(&CanFrame::data("can0", Direction::Rx, 0x185, false, &i.to_le_bytes()))
+            .unwrap();
+    }
+    rec.finish(&RunResult {
+        outcome: Outcome::Pass,
+        reason: None,
+        steps_passed: 1,
+        steps_failed: 0,
+    })
+    .unwrap();
+    let out = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/mcap_recover/recorder.mcap");
+    std::fs::copy(&path, out).unwrap();
+}
