@@ -7,11 +7,16 @@
 //!   flush every second and at a simulated step boundary every 500 ms, fsync on each) and prints
 //!   the worst, 99.9th percentile and median wait per `log` call. Goal: no wait over 1 ms.
 //!
+//! * The same two with a live view (`RecorderOptions::live`) and a stalled client: a
+//!   WebSocket client subscribed to every channel that never reads. The SDK queues per client
+//!   and drops the oldest, so no `log` call may be slower than without the client.
+//!
 //! `cargo bench --bench record`
 
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, Throughput};
+use shaftcal::record::live::LiveView;
 use shaftcal::record::messages::{AngleMeasurement, CanFrame, Direction, Face, Outcome};
 use shaftcal::record::metadata::RunResult;
 use shaftcal::record::{Backpressure, Recorder, RecorderOptions};
@@ -37,19 +42,110 @@ fn result() -> RunResult {
     }
 }
 
+/// A live view with one client that subscribed to every channel and then stopped reading.
+struct Stalled {
+    live: LiveView,
+    runtime: tokio::runtime::Runtime,
+    clients: Vec<
+        tokio_tungstenite::WebSocketStream<
+            tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>,
+        >,
+    >,
+}
+
+impl Stalled {
+    fn start() -> Self {
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .expect("runtime");
+        let live = runtime
+            .block_on(LiveView::start(
+                "127.0.0.1:0".parse().expect("addr"),
+                "bench",
+            ))
+            .expect("live view");
+        Self {
+            live,
+            runtime,
+            clients: Vec::new(),
+        }
+    }
+
+    /// Connects a client, subscribes to the `channels` advertised so far and stops reading.
+    fn stall(&mut self, channels: usize) {
+        use futures::{SinkExt as _, StreamExt as _};
+        use tokio_tungstenite::tungstenite::{Message, client::IntoClientRequest as _};
+        let addr = self.live.local_addr();
+        let ws = self.runtime.block_on(async move {
+            let mut request = format!("ws://{addr}")
+                .into_client_request()
+                .expect("request");
+            request.headers_mut().insert(
+                "Sec-WebSocket-Protocol",
+                "foxglove.websocket.v1".parse().expect("header"),
+            );
+            // A small receive buffer: the client's socket is full after a few messages.
+            let socket = tokio::net::TcpSocket::new_v4().expect("socket");
+            socket.set_recv_buffer_size(4096).expect("SO_RCVBUF");
+            let stream = socket.connect(addr).await.expect("connect");
+            let (mut ws, _) = tokio_tungstenite::client_async(
+                request,
+                tokio_tungstenite::MaybeTlsStream::Plain(stream),
+            )
+            .await
+            .expect("handshake");
+            let mut ids = Vec::new();
+            while ids.len() < channels {
+                if let Some(Ok(Message::Text(t))) = ws.next().await {
+                    let v: serde_json::Value = serde_json::from_str(t.as_str()).expect("json");
+                    if v["op"] == "advertise" {
+                        ids.extend(
+                            v["channels"]
+                                .as_array()
+                                .expect("channels")
+                                .iter()
+                                .map(|c| c["id"].clone()),
+                        );
+                    }
+                }
+            }
+            let subs: Vec<_> = ids
+                .iter()
+                .enumerate()
+                .map(|(k, id)| serde_json::json!({"id": k, "channelId": id}))
+                .collect();
+            ws.send(Message::text(
+                serde_json::json!({"op": "subscribe", "subscriptions": subs}).to_string(),
+            ))
+            .await
+            .expect("subscribe");
+            ws
+        });
+        // Let the subscription take effect; from now on nobody reads this socket.
+        std::thread::sleep(Duration::from_millis(200));
+        self.clients.push(ws);
+    }
+}
+
 /// Logs `n` frames and finishes; the time includes the drain, the summary and the fsync.
-fn sustained(dir: &std::path::Path, n: u64, run: &mut u32) -> Duration {
+fn sustained(dir: &std::path::Path, n: u64, run: &mut u32, live: Option<&mut Stalled>) -> Duration {
     *run += 1;
     let path = dir.join(format!("sustained-{run}.mcap"));
     let rec = Recorder::create(
         &path,
         RecorderOptions {
             backpressure: Backpressure::Block,
+            live: live.as_ref().map(|l| l.live.clone()),
             ..RecorderOptions::default()
         },
     )
     .expect("recorder");
     let can = rec.channel::<CanFrame>().expect("channel");
+    if let Some(live) = live {
+        live.stall(1);
+    }
     let frames: Vec<CanFrame> = (0..1024).map(frame).collect();
     let start = Instant::now();
     for i in 0..n {
@@ -72,7 +168,11 @@ fn benches(c: &mut Criterion, dir: &std::path::Path) {
     group.measurement_time(Duration::from_secs(10));
     let mut run = 0;
     group.bench_function("sustained", |b| {
-        b.iter_custom(|iters| sustained(dir, iters, &mut run))
+        b.iter_custom(|iters| sustained(dir, iters, &mut run, None))
+    });
+    let mut stalled = Stalled::start();
+    group.bench_function("sustained_live_stalled_client", |b| {
+        b.iter_custom(|iters| sustained(dir, iters, &mut run, Some(&mut stalled)))
     });
 
     group.finish();
@@ -137,19 +237,39 @@ fn paced(n: u32, mut f: impl FnMut(u32)) -> Waits {
 /// The control loop's view: `log` at 1 kHz for `seconds`, with the writer flushing (and
 /// fsyncing) every second and at step boundaries. A baseline loop that only builds the frame
 /// shows the machine's own scheduling noise.
-fn worst_wait_at_1khz(dir: &std::path::Path, seconds: u32) {
+fn worst_wait_at_1khz(dir: &std::path::Path, seconds: u32, mut live: Option<Stalled>) {
     let n = seconds * 1000;
-    let (worst, p999, median, over) = paced(n, |i| {
-        std::hint::black_box(frame(i));
-    })
-    .summary();
-    println!(
-        "record/1khz baseline (no recorder): worst {worst:?}, p99.9 {p999:?}, median {median:?}, {over} over 1 ms"
-    );
-    let rec =
-        Recorder::create(dir.join("1khz.mcap"), RecorderOptions::default()).expect("recorder");
+    let label = if live.is_some() {
+        "record/1khz_live_stalled_client"
+    } else {
+        let (worst, p999, median, over) = paced(n, |i| {
+            std::hint::black_box(frame(i));
+        })
+        .summary();
+        println!(
+            "record/1khz baseline (no recorder): worst {worst:?}, p99.9 {p999:?}, median {median:?}, {over} over 1 ms"
+        );
+        "record/1khz"
+    };
+    let rec = Recorder::create(
+        dir.join(format!("{}.mcap", label.replace('/', "-"))),
+        RecorderOptions {
+            live: live.as_ref().map(|l| l.live.clone()),
+            ..RecorderOptions::default()
+        },
+    )
+    .expect("recorder");
     let can = rec.channel::<CanFrame>().expect("channel");
     let angles = rec.channel::<AngleMeasurement>().expect("channel");
+    if let Some(live) = live.as_mut() {
+        live.stall(2);
+        // Fill the socket buffers and the SDK's queue for the client: from here on every
+        // message for it pushes out the oldest, the steady state of a stalled client.
+        for i in 0..50_000 {
+            can.log(&frame(i)).expect("log");
+        }
+        std::thread::sleep(Duration::from_millis(500));
+    }
     let waits = paced(n, |i| {
         can.log(&frame(i)).expect("log");
         if i.is_multiple_of(100) {
@@ -173,7 +293,7 @@ fn worst_wait_at_1khz(dir: &std::path::Path, seconds: u32) {
     let done = rec.finish(&result()).expect("finish");
     let (worst, p999, median, over) = waits.summary();
     println!(
-        "record/1khz: {n} log calls at 1 kHz over {seconds} s: worst {worst:?}, p99.9 {p999:?}, \
+        "{label}: {n} log calls at 1 kHz over {seconds} s: worst {worst:?}, p99.9 {p999:?}, \
          median {median:?}, {over} over 1 ms; {} flushes, {} dropped, {} messages in the file; \
          goal (no wait over 1 ms) {}",
         health.flushes,
@@ -194,5 +314,7 @@ fn main() {
     c.final_summary();
     // `cargo bench -- --test` (and `cargo test --benches`) only checks that benches run.
     let test_mode = std::env::args().any(|a| a == "--test");
-    worst_wait_at_1khz(dir.path(), if test_mode { 1 } else { 10 });
+    let seconds = if test_mode { 1 } else { 10 };
+    worst_wait_at_1khz(dir.path(), seconds, None);
+    worst_wait_at_1khz(dir.path(), seconds, Some(Stalled::start()));
 }

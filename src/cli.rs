@@ -36,6 +36,10 @@ pub enum Command {
         /// No progress bars (for logs and CI).
         #[arg(long, short)]
         quiet: bool,
+        /// Serve the run live to Foxglove (WebSocket) on ADDR [default: 127.0.0.1:8765]; put
+        /// a bare `--live` after the configuration.
+        #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::record::live::DEFAULT_ADDR)]
+        live: Option<std::net::SocketAddr>,
     },
     /// The plan of a run before anything moves: set-ups, sightings, bench time per step,
     /// the overlapped schedule, the predicted 1-sigma of every estimate.
@@ -109,6 +113,35 @@ pub enum McapCommand {
         #[arg(long, short)]
         out: Option<PathBuf>,
     },
+    /// Export for other tools: the CAN frames as a candump or Vector ASC log, or a channel as
+    /// CSV.
+    Export(ExportArgs),
+}
+
+/// Flags of `shaftcal mcap export`.
+#[derive(Debug, Args)]
+#[command(group(clap::ArgGroup::new("format").required(true).args(["can", "csv"])))]
+pub struct ExportArgs {
+    /// The MCAP file.
+    pub file: PathBuf,
+    /// The CAN frames (`/can/frames`) as a `candump -l` log or a Vector ASCII log.
+    #[arg(long, value_enum)]
+    pub can: Option<CanLogFormat>,
+    /// The JSON channel TOPIC flattened to CSV, one row per message.
+    #[arg(long, value_name = "TOPIC")]
+    pub csv: Option<String>,
+    /// Where to write (default: standard output).
+    #[arg(long, short)]
+    pub out: Option<PathBuf>,
+}
+
+/// CAN log formats of `shaftcal mcap export --can`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum CanLogFormat {
+    /// can-utils `candump -l` (also python-can's `.log`).
+    Candump,
+    /// Vector ASCII (`.asc`).
+    Asc,
 }
 
 /// Flags of `shaftcal sweep`.

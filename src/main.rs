@@ -12,6 +12,7 @@ use shaftcal::procedure::requirements::Outcome;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    shaftcal::record::log::init();
     match run(cli) {
         Ok(code) => code,
         Err(e) => {
@@ -30,7 +31,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             out,
             operator,
             quiet,
-        } => runtime()?.block_on(calibration_run(config, out, operator, quiet)),
+            live,
+        } => runtime()?.block_on(calibration_run(config, out, operator, quiet, live)),
         Command::Plan {
             config,
             json,
@@ -71,8 +73,31 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 ExitCode::from(3)
             })
         }
+        Command::Mcap(McapCommand::Export(args)) => mcap_export(&args),
         Command::Sweep(args) => runtime()?.block_on(shaftcal::tools::sweep(args)),
     }
+}
+
+fn mcap_export(args: &shaftcal::cli::ExportArgs) -> anyhow::Result<ExitCode> {
+    use shaftcal::cli::CanLogFormat;
+    use shaftcal::record::export;
+    let mut out: Box<dyn std::io::Write> = match &args.out {
+        Some(p) => Box::new(std::io::BufWriter::new(
+            std::fs::File::create(p).with_context(|| format!("cannot create {}", p.display()))?,
+        )),
+        None => Box::new(std::io::stdout().lock()),
+    };
+    let n = match (args.can, &args.csv) {
+        (Some(CanLogFormat::Candump), _) => export::candump(&args.file, &mut out)?,
+        (Some(CanLogFormat::Asc), _) => export::asc(&args.file, &mut out)?,
+        (None, Some(topic)) => export::csv(&args.file, topic, &mut out)?,
+        (None, None) => anyhow::bail!("give --can candump|asc or --csv TOPIC"),
+    };
+    out.flush()?;
+    if args.out.is_some() {
+        eprintln!("{n} records exported");
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
@@ -88,6 +113,7 @@ async fn calibration_run(
     out: Option<std::path::PathBuf>,
     operator: Option<String>,
     quiet: bool,
+    live: Option<std::net::SocketAddr>,
 ) -> anyhow::Result<ExitCode> {
     use std::io::IsTerminal as _;
     let tty = std::io::stderr().is_terminal();
@@ -96,7 +122,11 @@ async fn calibration_run(
         operator,
         progress: !quiet && tty,
         step_lines: !quiet && !tty,
+        live,
     };
+    if let Some(addr) = live {
+        eprintln!("live view: ws://{addr} (Foxglove: Open connection, Foxglove WebSocket)");
+    }
     eprintln!(
         "shaftcal {}: calibration run of {}",
         env!("CARGO_PKG_VERSION"),

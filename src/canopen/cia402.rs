@@ -107,6 +107,12 @@ pub mod sw {
     pub const FOLLOWING_ERROR: u16 = 1 << 13;
 }
 
+impl std::fmt::Display for State {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
 /// The CiA 402 power state machine states.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -130,6 +136,20 @@ pub enum State {
 }
 
 impl State {
+    /// The state's name as records and reports show it, e.g. `operation_enabled`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::NotReadyToSwitchOn => "not_ready_to_switch_on",
+            Self::SwitchOnDisabled => "switch_on_disabled",
+            Self::ReadyToSwitchOn => "ready_to_switch_on",
+            Self::SwitchedOn => "switched_on",
+            Self::OperationEnabled => "operation_enabled",
+            Self::QuickStopActive => "quick_stop_active",
+            Self::FaultReactionActive => "fault_reaction_active",
+            Self::Fault => "fault",
+        }
+    }
+
     /// Decode with the (mask, value) table of §2.3. `None` for patterns outside it.
     pub fn decode(statusword: u16) -> Option<Self> {
         let s = statusword;

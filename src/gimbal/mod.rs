@@ -32,6 +32,21 @@ pub enum AxisId {
 impl AxisId {
     /// All axes.
     pub const ALL: [AxisId; 3] = [Self::InsAzimuth, Self::StarAzimuth, Self::StarPitch];
+
+    /// The axis's name as records show it (its serde name), e.g. `star_pitch`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::InsAzimuth => "ins_azimuth",
+            Self::StarAzimuth => "star_azimuth",
+            Self::StarPitch => "star_pitch",
+        }
+    }
+}
+
+impl std::fmt::Display for AxisId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
 }
 
 /// Sense of an azimuth rotation, seen from above (azimuth angles grow clockwise).
@@ -264,7 +279,7 @@ impl Gimbal {
         match r {
             Err(AxisError::OutOfLimits { .. }) => r,
             Err(AxisError::Fault { .. }) if self.procedure.retry_after_fault => {
-                tracing::warn!(?id, "drive fault during move: reset and retry once");
+                tracing::warn!(axis = %id, "drive fault during move: reset and retry once");
                 let a = self.axis_mut(id);
                 let retry = async {
                     a.fault_reset().await?;

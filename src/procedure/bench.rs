@@ -12,7 +12,19 @@ use shaftcal_sim::bench::ShaftId;
 use super::reduce::Reduced;
 
 /// The stations of docs/method/bench-layout.md §1.3.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    Serialize,
+    Deserialize,
+    schemars::JsonSchema,
+)]
 pub enum StationId {
     /// Over the fore-aft line, at P's height.
     S1,
@@ -61,7 +73,7 @@ impl StationId {
 }
 
 /// What a station sights.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Target {
     /// The fore-aft reference target F.
@@ -105,7 +117,7 @@ impl Target {
 }
 
 /// One face pair as read, radians.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct FacePair {
     /// Face I horizontal angle.
     pub hz1: f64,

@@ -7,7 +7,7 @@ use super::bench::{FacePair, StationId, Target};
 use super::reduce::Reduced;
 
 /// The procedure steps (docs/method/bench-layout.md §3).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Step {
     /// Steps 1–3: INS fore-aft and level alignment with re-measure.
@@ -51,7 +51,7 @@ impl Step {
 }
 
 /// What a sighting is for within its step.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case", tag = "role", content = "index")]
 pub enum Role {
     /// Alignment attempt k: target F.
@@ -87,7 +87,7 @@ pub enum Role {
 }
 
 /// One sighting.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Measurement {
     /// Step.
     pub step: Step,

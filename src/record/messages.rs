@@ -1,7 +1,9 @@
 //! Typed payloads of the recorder's channels.
 //!
-//! Every channel carries JSON messages described by a JSON Schema (`jsonschema` encoding), so
-//! that Foxglove can decode, autocomplete and plot them. The structs here are plain data: the
+//! Every channel carries JSON messages described by a JSON Schema (`jsonschema` encoding),
+//! generated from the type with `schemars` ([`schema_of`]) and put in the form the Foxglove
+//! viewers parse ([`viewer_compatible`]), so that Foxglove can decode, autocomplete and plot
+//! them. An optional field is left out of the message when absent (never `null`). The structs here are plain data: the
 //! drivers and the procedure convert their own records into them, and nothing here depends on a
 //! driver module.
 //!
@@ -17,11 +19,16 @@
 //!
 //! [`log`]: super::Channel::log
 
-use serde::{Deserialize, Serialize, Serializer};
-use serde_json::{Value, json};
+use std::borrow::Cow;
 
-/// A channel payload: a serde type with a schema name, a default topic and a JSON Schema.
-pub trait Payload: Serialize {
+use schemars::generate::SchemaSettings;
+use schemars::{JsonSchema, SchemaGenerator, json_schema};
+use serde::{Deserialize, Serialize, Serializer};
+use serde_json::{Map, Value, json};
+
+/// A channel payload: a serde type with a schema name and a default topic. Its JSON Schema is
+/// generated from the type ([`schema_of`]).
+pub trait Payload: Serialize + JsonSchema {
     /// The schema name, e.g. `shaftcal.AngleMeasurement`. Foxglove's well-known schemas must
     /// use their exact names (`foxglove.Log`).
     const SCHEMA_NAME: &'static str;
@@ -29,8 +36,6 @@ pub trait Payload: Serialize {
     const TOPIC: &'static str;
     /// Where the recorder writes the message's time stamp.
     const STAMP: StampField = StampField::Header;
-    /// The JSON Schema of the payload's own fields, without the stamp field the recorder adds.
-    fn json_schema() -> Value;
 }
 
 /// Where the recorder puts a message's time stamp.
@@ -43,11 +48,15 @@ pub enum StampField {
 }
 
 /// A time in Foxglove's `time` form: seconds and nanoseconds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, JsonSchema,
+)]
+#[schemars(title = "time")]
 pub struct Time {
     /// Whole seconds.
     pub sec: u32,
     /// Nanoseconds, 0..=999 999 999.
+    #[schemars(range(max = 999_999_999))]
     pub nsec: u32,
 }
 
@@ -68,7 +77,7 @@ impl Time {
 }
 
 /// The outcome of a step, a measurement or a run (OpenHTF's and TestStand's set).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "SCREAMING_SNAKE_CASE")]
 pub enum Outcome {
     /// Within limits.
@@ -89,24 +98,11 @@ pub enum Outcome {
     Indeterminate,
 }
 
-impl Outcome {
-    const NAMES: [&'static str; 8] = [
-        "PASS",
-        "FAIL",
-        "ERROR",
-        "ABORTED",
-        "TIMEOUT",
-        "SKIP",
-        "NOT_RUN",
-        "INDETERMINATE",
-    ];
-}
-
 // ---------------------------------------------------------------------------------------------
 // Theodolite
 
 /// How one theodolite request/reply attempt ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum ExchangeOutcome {
     /// Return code 0.
@@ -131,23 +127,8 @@ pub enum ExchangeOutcome {
     Io,
 }
 
-impl ExchangeOutcome {
-    const NAMES: [&'static str; 10] = [
-        "ok",
-        "warning",
-        "instrument_error",
-        "com_error",
-        "timeout",
-        "framing",
-        "decode",
-        "missing_crc",
-        "closed",
-        "io",
-    ];
-}
-
 /// One request/reply attempt with the theodolite, as sent and received on the serial line.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct TheodoliteExchange {
     /// The instrument (model and serial number as identified at connect).
     pub instrument: String,
@@ -158,6 +139,7 @@ pub struct TheodoliteExchange {
     /// The request line exactly as sent, without the terminator.
     pub request: String,
     /// The reply line taken as the answer (or the corrupt line that ended the attempt).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reply: Option<String>,
     /// Other lines received while waiting (late replies, noise).
     pub discarded: Vec<String>,
@@ -165,47 +147,29 @@ pub struct TheodoliteExchange {
     #[serde(serialize_with = "finite")]
     pub sent_ms: f64,
     /// Receive time of `reply` on the driver's clock, ms.
-    #[serde(serialize_with = "finite_opt")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "finite_opt"
+    )]
     pub received_ms: Option<f64>,
     /// How the attempt ended.
     pub outcome: ExchangeOutcome,
     /// The instrument's return code, where it sent one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub return_code: Option<u16>,
     /// A description of a framing, decode or I/O error.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
 }
 
 impl Payload for TheodoliteExchange {
     const SCHEMA_NAME: &'static str = "shaftcal.TheodoliteExchange";
     const TOPIC: &'static str = "/theodolite/exchange";
-    fn json_schema() -> Value {
-        object(
-            "One request/reply attempt with the theodolite",
-            &[
-                ("instrument", string("model and serial number")),
-                ("rpc", integer("RPC number")),
-                ("attempt", integer("attempt number, 1-based")),
-                ("request", string("request line as sent")),
-                ("reply", nullable(string("reply line as received"))),
-                ("discarded", array(string("a line received while waiting"))),
-                ("sent_ms", number("send time, driver clock, ms")),
-                (
-                    "received_ms",
-                    nullable(number("receive time, driver clock, ms")),
-                ),
-                (
-                    "outcome",
-                    enumeration("how the attempt ended", &ExchangeOutcome::NAMES),
-                ),
-                ("return_code", nullable(integer("instrument return code"))),
-                ("error", nullable(string("error description"))),
-            ],
-        )
-    }
 }
 
 /// Telescope face.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
 pub enum Face {
     /// Face I (V < 180°).
     I,
@@ -214,7 +178,7 @@ pub enum Face {
 }
 
 /// An angle measurement of the theodolite.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct AngleMeasurement {
     /// The instrument (model and serial number).
     pub instrument: String,
@@ -227,49 +191,38 @@ pub struct AngleMeasurement {
     /// The face the reading was taken in.
     pub face: Face,
     /// The instrument's angle accuracy, arcseconds.
-    #[serde(serialize_with = "finite_opt")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "finite_opt"
+    )]
     pub accuracy_arcsec: Option<f64>,
     /// Compensator cross inclination, arcseconds.
-    #[serde(serialize_with = "finite_opt")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "finite_opt"
+    )]
     pub cross_incline_arcsec: Option<f64>,
     /// Compensator length inclination, arcseconds.
-    #[serde(serialize_with = "finite_opt")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "finite_opt"
+    )]
     pub length_incline_arcsec: Option<f64>,
 }
 
 impl Payload for AngleMeasurement {
     const SCHEMA_NAME: &'static str = "shaftcal.AngleMeasurement";
     const TOPIC: &'static str = "/theodolite/angle";
-    fn json_schema() -> Value {
-        object(
-            "An angle measurement of the theodolite",
-            &[
-                ("instrument", string("model and serial number")),
-                ("hz_deg", number("horizontal circle reading, degrees")),
-                ("v_deg", number("zenith angle, degrees")),
-                ("face", enumeration("telescope face", &["I", "II"])),
-                (
-                    "accuracy_arcsec",
-                    nullable(number("angle accuracy, arcseconds")),
-                ),
-                (
-                    "cross_incline_arcsec",
-                    nullable(number("cross inclination, arcseconds")),
-                ),
-                (
-                    "length_incline_arcsec",
-                    nullable(number("length inclination, arcseconds")),
-                ),
-            ],
-        )
-    }
 }
 
 // ---------------------------------------------------------------------------------------------
 // CAN
 
 /// Direction of a CAN frame, seen from this host.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Direction {
     /// Received.
@@ -279,7 +232,7 @@ pub enum Direction {
 }
 
 /// A classic CAN frame as seen on the bus.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 pub struct CanFrame {
     /// The interface, e.g. `can0` or the SLCAN device.
     pub interface: String,
@@ -332,39 +285,34 @@ pub fn hex(bytes: &[u8]) -> String {
 impl Payload for CanFrame {
     const SCHEMA_NAME: &'static str = "shaftcal.CanFrame";
     const TOPIC: &'static str = "/can/frames";
-    fn json_schema() -> Value {
-        object(
-            "A classic CAN frame",
-            &[
-                ("interface", string("CAN interface")),
-                ("direction", enumeration("received or sent", &["rx", "tx"])),
-                ("id", integer("identifier")),
-                ("extended", boolean("29-bit identifier")),
-                ("rtr", boolean("remote frame")),
-                ("dlc", integer("data length code")),
-                ("data_hex", string("data bytes, lowercase hex")),
-            ],
-        )
-    }
 }
 
 // ---------------------------------------------------------------------------------------------
 // Axes
 
 /// A command sent to one gimbal axis.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct AxisCommand {
     /// The axis name, e.g. `az` or `el`.
     pub axis: String,
     /// What was commanded, e.g. `move_absolute`, `halt`, `enable`, `home`.
     pub command: String,
     /// The target position, degrees.
-    #[serde(serialize_with = "finite_opt")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "finite_opt"
+    )]
     pub target_deg: Option<f64>,
     /// The profile velocity, degrees per second.
-    #[serde(serialize_with = "finite_opt")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "finite_opt"
+    )]
     pub velocity_deg_s: Option<f64>,
     /// The CiA 402 controlword sent, if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub controlword: Option<u16>,
 }
 
@@ -378,25 +326,10 @@ impl AxisCommand {
 impl Payload for AxisCommand {
     const SCHEMA_NAME: &'static str = "shaftcal.AxisCommand";
     const TOPIC: &'static str = "/axis/command";
-    fn json_schema() -> Value {
-        object(
-            "A command sent to one gimbal axis",
-            &[
-                ("axis", string("axis name")),
-                ("command", string("what was commanded")),
-                ("target_deg", nullable(number("target position, degrees"))),
-                (
-                    "velocity_deg_s",
-                    nullable(number("profile velocity, degrees per second")),
-                ),
-                ("controlword", nullable(integer("CiA 402 controlword"))),
-            ],
-        )
-    }
 }
 
 /// The status of one gimbal axis, with its decoded CiA 402 statusword.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct AxisStatus {
     /// The axis name, e.g. `az` or `el`.
     pub axis: String,
@@ -404,10 +337,18 @@ pub struct AxisStatus {
     #[serde(serialize_with = "finite")]
     pub actual_deg: f64,
     /// The target position in force, degrees.
-    #[serde(serialize_with = "finite_opt")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "finite_opt"
+    )]
     pub target_deg: Option<f64>,
     /// The actual velocity, degrees per second.
-    #[serde(serialize_with = "finite_opt")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "finite_opt"
+    )]
     pub velocity_deg_s: Option<f64>,
     /// The raw statusword (object 0x6041).
     pub statusword: u16,
@@ -433,33 +374,13 @@ impl AxisStatus {
 impl Payload for AxisStatus {
     const SCHEMA_NAME: &'static str = "shaftcal.AxisStatus";
     const TOPIC: &'static str = "/axis/status";
-    fn json_schema() -> Value {
-        object(
-            "The status of one gimbal axis",
-            &[
-                ("axis", string("axis name")),
-                ("actual_deg", number("actual position, degrees")),
-                ("target_deg", nullable(number("target position, degrees"))),
-                (
-                    "velocity_deg_s",
-                    nullable(number("actual velocity, degrees per second")),
-                ),
-                ("statusword", integer("CiA 402 statusword (0x6041)")),
-                ("state", string("decoded CiA 402 state")),
-                ("target_reached", boolean("statusword bit 10")),
-                ("fault", boolean("statusword bit 3")),
-                ("warning", boolean("statusword bit 7")),
-                ("internal_limit", boolean("statusword bit 11")),
-            ],
-        )
-    }
 }
 
 // ---------------------------------------------------------------------------------------------
 // Procedure
 
 /// What happened in the procedure.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum EventKind {
     /// A step started.
@@ -475,7 +396,7 @@ pub enum EventKind {
 }
 
 /// A procedure event: step start and end, operator prompts and answers.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct ProcedureEvent {
     /// What happened.
     pub kind: EventKind,
@@ -486,40 +407,20 @@ pub struct ProcedureEvent {
     /// The attempt, 1-based.
     pub attempt: u32,
     /// The prompt or answer text, or a reason.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub text: Option<String>,
     /// For `step_end`, how the step ended.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub outcome: Option<Outcome>,
 }
 
 impl Payload for ProcedureEvent {
     const SCHEMA_NAME: &'static str = "shaftcal.ProcedureEvent";
     const TOPIC: &'static str = "/procedure/event";
-    fn json_schema() -> Value {
-        object(
-            "A procedure event",
-            &[
-                (
-                    "kind",
-                    enumeration(
-                        "what happened",
-                        &["step_start", "step_end", "prompt", "answer", "abort"],
-                    ),
-                ),
-                ("step", string("step name")),
-                ("step_index", integer("step position, 0-based")),
-                ("attempt", integer("attempt, 1-based")),
-                ("text", nullable(string("prompt, answer or reason"))),
-                (
-                    "outcome",
-                    nullable(enumeration("how the step ended", &Outcome::NAMES)),
-                ),
-            ],
-        )
-    }
 }
 
 /// One estimated parameter.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Parameter {
     /// The parameter's name, e.g. `tilt_x`.
     pub name: String,
@@ -534,7 +435,7 @@ pub struct Parameter {
 }
 
 /// An estimate: parameters, covariance and residuals.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Estimate {
     /// The estimator, e.g. `shaft_tilt_lsq`.
     pub estimator: String,
@@ -558,33 +459,10 @@ pub struct Estimate {
 impl Payload for Estimate {
     const SCHEMA_NAME: &'static str = "shaftcal.Estimate";
     const TOPIC: &'static str = "/estimate";
-    fn json_schema() -> Value {
-        let parameter = object(
-            "an estimated parameter",
-            &[
-                ("name", string("parameter name")),
-                ("unit", string("unit")),
-                ("value", number("estimate")),
-                ("sigma", number("standard deviation")),
-            ],
-        );
-        object(
-            "An estimate",
-            &[
-                ("estimator", string("estimator name")),
-                ("step", string("step that produced it")),
-                ("parameters", array(parameter)),
-                ("covariance", array(number("covariance entry, row-major"))),
-                ("residuals_arcsec", array(number("residual, arcseconds"))),
-                ("rms_residual_arcsec", number("RMS residual, arcseconds")),
-                ("observations", integer("observations used")),
-            ],
-        )
-    }
 }
 
 /// The result of a step: one measurement against its limits.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct StepResult {
     /// The step's name.
     pub step: String,
@@ -595,15 +473,27 @@ pub struct StepResult {
     /// The measurement's name.
     pub measurement: String,
     /// The measured value (absent if it could not be measured).
-    #[serde(serialize_with = "finite_opt")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "finite_opt"
+    )]
     pub value: Option<f64>,
     /// The unit of `value` and the limits.
     pub unit: String,
     /// The lower limit, inclusive.
-    #[serde(serialize_with = "finite_opt")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "finite_opt"
+    )]
     pub low: Option<f64>,
     /// The upper limit, inclusive.
-    #[serde(serialize_with = "finite_opt")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "finite_opt"
+    )]
     pub high: Option<f64>,
     /// The verdict.
     pub outcome: Outcome,
@@ -612,22 +502,6 @@ pub struct StepResult {
 impl Payload for StepResult {
     const SCHEMA_NAME: &'static str = "shaftcal.StepResult";
     const TOPIC: &'static str = "/procedure/result";
-    fn json_schema() -> Value {
-        object(
-            "The result of a step",
-            &[
-                ("step", string("step name")),
-                ("step_index", integer("step position, 0-based")),
-                ("attempt", integer("attempt, 1-based")),
-                ("measurement", string("measurement name")),
-                ("value", nullable(number("measured value"))),
-                ("unit", string("unit of value and limits")),
-                ("low", nullable(number("lower limit, inclusive"))),
-                ("high", nullable(number("upper limit, inclusive"))),
-                ("outcome", enumeration("verdict", &Outcome::NAMES)),
-            ],
-        )
-    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -683,6 +557,32 @@ impl Serialize for LogLevel {
     }
 }
 
+impl JsonSchema for LogLevel {
+    fn schema_name() -> Cow<'static, str> {
+        "foxglove.LogLevel".into()
+    }
+
+    fn inline_schema() -> bool {
+        true
+    }
+
+    /// As `foxglove.LogLevel`: integer constants with their names as titles.
+    fn json_schema(_: &mut SchemaGenerator) -> schemars::Schema {
+        json_schema!({
+            "title": "foxglove.LogLevel",
+            "description": "Log level",
+            "oneOf": [
+                {"title": "UNKNOWN", "const": 0, "description": "Unknown log level"},
+                {"title": "DEBUG", "const": 1, "description": "Debug log level"},
+                {"title": "INFO", "const": 2, "description": "Info log level"},
+                {"title": "WARNING", "const": 3, "description": "Warning log level"},
+                {"title": "ERROR", "const": 4, "description": "Error log level"},
+                {"title": "FATAL", "const": 5, "description": "Fatal log level"}
+            ]
+        })
+    }
+}
+
 impl<'de> Deserialize<'de> for LogLevel {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         let code = u8::deserialize(d)?;
@@ -693,7 +593,7 @@ impl<'de> Deserialize<'de> for LogLevel {
 
 /// A log line in Foxglove's well-known `foxglove.Log` form (its `timestamp` is added by the
 /// recorder).
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 pub struct LogLine {
     /// Severity.
     pub level: LogLevel,
@@ -724,52 +624,131 @@ impl Payload for LogLine {
     const SCHEMA_NAME: &'static str = "foxglove.Log";
     const TOPIC: &'static str = "/log";
     const STAMP: StampField = StampField::Timestamp;
-    fn json_schema() -> Value {
-        // As foxglove-sdk `schemas/jsonschema/Log.json`, less the timestamp added by the recorder.
-        let mut schema = object(
-            "A log message",
-            &[
-                (
-                    "level",
-                    json!({"title": "foxglove.LogLevel", "description": "Log level",
-                        "oneOf": [
-                            {"title": "UNKNOWN", "const": 0}, {"title": "DEBUG", "const": 1},
-                            {"title": "INFO", "const": 2}, {"title": "WARNING", "const": 3},
-                            {"title": "ERROR", "const": 4}, {"title": "FATAL", "const": 5}]}),
-                ),
-                ("message", string("Log message")),
-                ("name", string("Process or node name")),
-                ("file", string("Filename")),
-                (
-                    "line",
-                    json!({"type": "integer", "minimum": 0, "description": "Line number in the file"}),
-                ),
-            ],
-        );
-        schema["title"] = json!("foxglove.Log");
-        schema
+}
+
+// ---------------------------------------------------------------------------------------------
+// The gimbal in 3D
+
+/// A vector, metres (`foxglove.Vector3`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[schemars(title = "foxglove.Vector3")]
+pub struct Vector3 {
+    /// x component.
+    #[serde(serialize_with = "finite")]
+    pub x: f64,
+    /// y component.
+    #[serde(serialize_with = "finite")]
+    pub y: f64,
+    /// z component.
+    #[serde(serialize_with = "finite")]
+    pub z: f64,
+}
+
+/// A rotation quaternion (`foxglove.Quaternion`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[schemars(title = "foxglove.Quaternion")]
+pub struct Quaternion {
+    /// x value.
+    #[serde(serialize_with = "finite")]
+    pub x: f64,
+    /// y value.
+    #[serde(serialize_with = "finite")]
+    pub y: f64,
+    /// z value.
+    #[serde(serialize_with = "finite")]
+    pub z: f64,
+    /// w value.
+    #[serde(serialize_with = "finite")]
+    pub w: f64,
+}
+
+impl Quaternion {
+    /// A rotation by `deg` about the unit axis `(x, y, z)`.
+    pub fn about(axis: [f64; 3], deg: f64) -> Self {
+        let (s, c) = (deg.to_radians() / 2.0).sin_cos();
+        Self {
+            x: axis[0] * s,
+            y: axis[1] * s,
+            z: axis[2] * s,
+            w: c,
+        }
+    }
+}
+
+/// The pose of a child frame in its parent frame, Foxglove's well-known `foxglove.FrameTransform`
+/// (its `timestamp` is added by the recorder), so that the 3D panel draws the gimbal.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct FrameTransform {
+    /// Name of the parent frame.
+    pub parent_frame_id: String,
+    /// Name of the child frame.
+    pub child_frame_id: String,
+    /// The child frame's origin in the parent frame, metres.
+    pub translation: Vector3,
+    /// The child frame's orientation in the parent frame.
+    pub rotation: Quaternion,
+}
+
+impl Payload for FrameTransform {
+    const SCHEMA_NAME: &'static str = "foxglove.FrameTransform";
+    const TOPIC: &'static str = "/gimbal/tf";
+    const STAMP: StampField = StampField::Timestamp;
+}
+
+/// Where each shaft's frame sits on the bench (metres) and the axis it turns about, in its
+/// parent frame: the INS azimuth shaft and the star azimuth shaft on the common `base`, the
+/// pitch shaft on the star azimuth stage.
+const SHAFT_FRAMES: [(&str, &str, [f64; 3], [f64; 3]); 3] = [
+    ("ins_azimuth", "base", [0.25, 0.0, 0.10], [0.0, 0.0, 1.0]),
+    ("star_azimuth", "base", [-0.25, 0.0, 0.10], [0.0, 0.0, 1.0]),
+    (
+        "star_pitch",
+        "star_azimuth",
+        [0.0, 0.0, 0.15],
+        [0.0, 1.0, 0.0],
+    ),
+];
+
+impl FrameTransform {
+    /// The frame of shaft `axis` (`ins_azimuth`, `star_azimuth`, `star_pitch`) turned to `deg`:
+    /// the true (actual) pose as `<axis>`, or the commanded one as `<axis>_commanded` in the
+    /// commanded chain. `None` for an unknown axis.
+    pub fn shaft(axis: &str, deg: f64, commanded: bool) -> Option<Self> {
+        let (name, parent, at, about) = SHAFT_FRAMES.iter().find(|f| f.0 == axis)?;
+        let frame = |n: &str| {
+            if commanded && n != "base" {
+                format!("{n}_commanded")
+            } else {
+                n.to_owned()
+            }
+        };
+        Some(Self {
+            parent_frame_id: frame(parent),
+            child_frame_id: frame(name),
+            translation: Vector3 {
+                x: at[0],
+                y: at[1],
+                z: at[2],
+            },
+            rotation: Quaternion::about(*about, deg),
+        })
     }
 }
 
 // ---------------------------------------------------------------------------------------------
-// Schema helpers
+// Schemas
 
-/// The schema of `T` as written: its own fields plus the stamp field the recorder adds.
+/// The JSON Schema of `T` as written: generated from the type (serialized form, every subschema
+/// inlined), plus the stamp field the recorder adds, in the form the Foxglove viewers parse
+/// ([`viewer_compatible`]).
 pub fn schema_of<T: Payload>() -> Value {
-    let mut schema = T::json_schema();
-    schema["$schema"] = json!("https://json-schema.org/draft/2020-12/schema");
-    if schema.get("title").is_none() {
-        schema["title"] = json!(T::SCHEMA_NAME);
-    }
-    let time = json!({
-        "type": "object",
-        "title": "time",
-        "properties": {
-            "sec": {"type": "integer", "minimum": 0},
-            "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}
-        },
-        "required": ["sec", "nsec"]
-    });
+    let mut generator = SchemaSettings::draft2020_12()
+        .for_serialize()
+        .with(|s| s.inline_subschemas = true)
+        .into_generator();
+    let time = generator.subschema_for::<Time>().to_value();
+    let mut schema = generator.into_root_schema_for::<T>().to_value();
+    schema["title"] = json!(T::SCHEMA_NAME);
     let (key, field) = match T::STAMP {
         StampField::Header => (
             "header",
@@ -780,58 +759,134 @@ pub fn schema_of<T: Payload>() -> Value {
     if let Some(props) = schema["properties"].as_object_mut() {
         props.insert(key.to_owned(), field);
     }
-    if let Some(required) = schema["required"].as_array_mut() {
-        required.insert(0, json!(key));
+    match schema["required"].as_array_mut() {
+        Some(required) => required.insert(0, json!(key)),
+        None => schema["required"] = json!([key]),
     }
+    viewer_compatible(&mut schema);
     schema
 }
 
-fn object(description: &str, props: &[(&str, Value)]) -> Value {
-    let properties: serde_json::Map<String, Value> = props
-        .iter()
-        .map(|(k, v)| ((*k).to_owned(), v.clone()))
+/// Rewrites a generated schema into the subset of JSON Schema that the Foxglove viewers turn
+/// into datatypes: one `type` per property (an optional field is simply not `required`, and
+/// the serializer leaves it out when absent), string enums as `"type": "string", "enum"`, an
+/// internally or adjacently tagged enum as one object with the union of its variants' fields
+/// (the tag's values as a string enum; a field only some variants have is not `required`).
+/// Integer-constant `oneOf`s with titles (`foxglove.LogLevel`) are kept: the viewers read them
+/// as named constants.
+pub fn viewer_compatible(schema: &mut Value) {
+    let Some(obj) = schema.as_object_mut() else {
+        return;
+    };
+    if let Some(Value::Object(props)) = obj.get_mut("properties") {
+        props.values_mut().for_each(viewer_compatible);
+    }
+    if let Some(items) = obj.get_mut("items") {
+        viewer_compatible(items);
+    }
+    for key in ["oneOf", "anyOf"] {
+        if let Some(Value::Array(alts)) = obj.get_mut(key) {
+            alts.iter_mut().for_each(viewer_compatible);
+            // `Option<T>` of a structured `T`: `anyOf: [T, {"type": "null"}]`.
+            alts.retain(|a| a.get("type") != Some(&json!("null")));
+        }
+    }
+    // `Option<T>` of a plain `T`: `"type": [T, "null"]`.
+    if let Some(Value::Array(types)) = obj.get_mut("type") {
+        types.retain(|t| t != "null");
+        if let [single] = types.as_slice() {
+            let single = single.clone();
+            obj.insert("type".into(), single);
+        }
+    }
+    if let Some(Value::Array(names)) = obj.get_mut("enum") {
+        names.retain(|v| !v.is_null());
+    }
+    for key in ["oneOf", "anyOf"] {
+        let Some(Value::Array(alts)) = obj.get(key) else {
+            continue;
+        };
+        let alts = alts.clone();
+        if alts.len() == 1 {
+            obj.remove(key);
+            if let Value::Object(alt) = &alts[0] {
+                for (k, v) in alt {
+                    obj.entry(k.clone()).or_insert_with(|| v.clone());
+                }
+            }
+        } else if let Some(names) = string_values(&alts) {
+            obj.remove(key);
+            obj.insert("type".into(), json!("string"));
+            obj.insert("enum".into(), Value::Array(names));
+        } else if alts.iter().all(|a| a.get("type") == Some(&json!("object"))) {
+            obj.remove(key);
+            let (properties, required) = merge_objects(&alts);
+            obj.insert("type".into(), json!("object"));
+            obj.insert("properties".into(), Value::Object(properties));
+            obj.insert("required".into(), Value::Array(required));
+        }
+    }
+}
+
+/// The string values of alternatives that are all string constants or string enums.
+fn string_values(alts: &[Value]) -> Option<Vec<Value>> {
+    let mut names = Vec::new();
+    for alt in alts {
+        match (alt.get("const"), alt.get("enum")) {
+            (Some(c @ Value::String(_)), _) => names.push(c.clone()),
+            (None, Some(Value::Array(e))) if e.iter().all(Value::is_string) => {
+                names.extend(e.iter().cloned());
+            }
+            _ => return None,
+        }
+    }
+    Some(names)
+}
+
+/// One object schema with every alternative's properties; `required` is what all require.
+fn merge_objects(alts: &[Value]) -> (Map<String, Value>, Vec<Value>) {
+    let mut properties = Map::new();
+    for alt in alts {
+        for (name, prop) in alt["properties"].as_object().into_iter().flatten() {
+            let merged = match properties.get(name) {
+                None => prop.clone(),
+                Some(seen) => match string_values(&[seen.clone(), prop.clone()]) {
+                    Some(names) => {
+                        let mut m = seen.clone();
+                        if let Some(m) = m.as_object_mut() {
+                            m.remove("const");
+                            m.remove("description");
+                            m.insert("type".into(), json!("string"));
+                            m.insert("enum".into(), Value::Array(names));
+                        }
+                        m
+                    }
+                    None => seen.clone(),
+                },
+            };
+            properties.insert(name.clone(), merged);
+        }
+    }
+    // A single `const` left over (a tag with one value) becomes a one-name enum.
+    for prop in properties.values_mut() {
+        if let Some(m) = prop.as_object_mut()
+            && let Some(c @ Value::String(_)) = m.remove("const")
+        {
+            m.insert("enum".into(), json!([c]));
+        }
+    }
+    let required = properties
+        .keys()
+        .filter(|k| {
+            alts.iter().all(|a| {
+                a["required"]
+                    .as_array()
+                    .is_some_and(|r| r.contains(&json!(k)))
+            })
+        })
+        .map(|k| json!(k))
         .collect();
-    let required: Vec<&str> = props.iter().map(|(k, _)| *k).collect();
-    json!({
-        "type": "object",
-        "description": description,
-        "properties": properties,
-        "required": required,
-    })
-}
-
-fn string(description: &str) -> Value {
-    json!({"type": "string", "description": description})
-}
-
-fn number(description: &str) -> Value {
-    json!({"type": "number", "description": description})
-}
-
-fn integer(description: &str) -> Value {
-    json!({"type": "integer", "description": description})
-}
-
-fn boolean(description: &str) -> Value {
-    json!({"type": "boolean", "description": description})
-}
-
-fn enumeration(description: &str, names: &[&str]) -> Value {
-    json!({"type": "string", "description": description, "enum": names})
-}
-
-fn array(items: Value) -> Value {
-    json!({"type": "array", "items": items})
-}
-
-/// Adds `null` to a schema's type: the field is always present but may be `null`.
-fn nullable(mut schema: Value) -> Value {
-    let ty = schema["type"].clone();
-    schema["type"] = json!([ty, "null"]);
-    if let Some(names) = schema.get_mut("enum").and_then(Value::as_array_mut) {
-        names.push(Value::Null);
-    }
-    schema
+    (properties, required)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -995,6 +1050,10 @@ pub(crate) mod samples {
             line: 42,
         }
     }
+
+    pub fn transform() -> FrameTransform {
+        FrameTransform::shaft("star_pitch", 30.0, false).expect("a shaft")
+    }
 }
 
 #[cfg(test)]
@@ -1002,82 +1061,22 @@ mod tests {
     use super::samples::*;
     use super::*;
 
-    /// Checks `value` against the subset of JSON Schema used here: `type` (with `null`),
-    /// `properties` (every instance key must be declared), `required`, `items`, `enum`, `const`,
-    /// `oneOf` of consts, `minimum`, `maximum`.
-    fn validate(schema: &Value, value: &Value, path: &str) -> Result<(), String> {
-        if let Some(one_of) = schema.get("oneOf").and_then(Value::as_array) {
-            return if one_of.iter().any(|s| s.get("const") == Some(value)) {
-                Ok(())
-            } else {
-                Err(format!("{path}: {value} matches no oneOf"))
-            };
-        }
-        let types: Vec<&str> = match &schema["type"] {
-            Value::String(t) => vec![t.as_str()],
-            Value::Array(ts) => ts.iter().filter_map(Value::as_str).collect(),
-            other => return Err(format!("{path}: schema has no type: {other}")),
-        };
-        let actual = match value {
-            Value::Null => "null",
-            Value::Bool(_) => "boolean",
-            Value::Number(n) if n.is_u64() || n.is_i64() => "integer",
-            Value::Number(_) => "number",
-            Value::String(_) => "string",
-            Value::Array(_) => "array",
-            Value::Object(_) => "object",
-        };
-        let ok = types.contains(&actual) || (actual == "integer" && types.contains(&"number"));
-        if !ok {
-            return Err(format!("{path}: {actual} is not one of {types:?}"));
-        }
-        if let Some(names) = schema.get("enum").and_then(Value::as_array)
-            && !names.contains(value)
-        {
-            return Err(format!("{path}: {value} not in {names:?}"));
-        }
-        if let (Some(min), Some(v)) = (schema.get("minimum"), value.as_f64())
-            && v < min.as_f64().unwrap_or(f64::NEG_INFINITY)
-        {
-            return Err(format!("{path}: {v} below minimum"));
-        }
-        if let (Some(max), Some(v)) = (schema.get("maximum"), value.as_f64())
-            && v > max.as_f64().unwrap_or(f64::INFINITY)
-        {
-            return Err(format!("{path}: {v} above maximum"));
-        }
+    /// Every key of `value` is declared in `schema` (drift the validator would allow, since the
+    /// schemas do not forbid additional properties).
+    fn undeclared(schema: &Value, value: &Value, path: &str) -> Vec<String> {
         match value {
-            Value::Object(fields) => {
-                let props = schema["properties"]
-                    .as_object()
-                    .ok_or_else(|| format!("{path}: object without properties"))?;
-                for (k, v) in fields {
-                    let sub = props
-                        .get(k)
-                        .ok_or_else(|| format!("{path}: undeclared field `{k}`"))?;
-                    validate(sub, v, &format!("{path}.{k}"))?;
-                }
-                for r in schema["required"].as_array().into_iter().flatten() {
-                    let r = r.as_str().unwrap_or_default();
-                    if !fields.contains_key(r) {
-                        return Err(format!("{path}: required field `{r}` missing"));
-                    }
-                }
-                // A declared field the serializer never writes is drift too.
-                for k in props.keys() {
-                    if !fields.contains_key(k) {
-                        return Err(format!("{path}: declared field `{k}` not written"));
-                    }
-                }
-                Ok(())
-            }
-            Value::Array(items) => {
-                for (i, item) in items.iter().enumerate() {
-                    validate(&schema["items"], item, &format!("{path}[{i}]"))?;
-                }
-                Ok(())
-            }
-            _ => Ok(()),
+            Value::Object(fields) => fields
+                .iter()
+                .flat_map(|(k, v)| match schema["properties"].get(k) {
+                    Some(sub) => undeclared(sub, v, &format!("{path}.{k}")),
+                    None => vec![format!("{path}.{k}")],
+                })
+                .collect(),
+            Value::Array(items) => items
+                .iter()
+                .flat_map(|v| undeclared(&schema["items"], v, path))
+                .collect(),
+            _ => Vec::new(),
         }
     }
 
@@ -1093,7 +1092,14 @@ mod tests {
 
     fn check<T: Payload + serde::de::DeserializeOwned + PartialEq + std::fmt::Debug>(msg: T) {
         let value = stamped(&msg);
-        validate(&schema_of::<T>(), &value, T::SCHEMA_NAME).unwrap();
+        let schema = schema_of::<T>();
+        let validator = jsonschema::validator_for(&schema).unwrap();
+        let errors: Vec<String> = validator
+            .iter_errors(&value)
+            .map(|e| e.to_string())
+            .collect();
+        assert!(errors.is_empty(), "{}: {errors:?}\n{value}", T::SCHEMA_NAME);
+        assert_eq!(undeclared(&schema, &value, ""), Vec::<String>::new());
         let back: T = serde_json::from_value(value).unwrap();
         assert_eq!(back, msg);
     }
@@ -1109,16 +1115,19 @@ mod tests {
         check(estimate());
         check(step_result());
         check(log());
+        check(transform());
     }
 
     #[test]
-    fn nullable_fields_accept_null() {
+    fn absent_optional_fields_are_left_out() {
         let mut e = exchange();
         e.reply = None;
         e.received_ms = None;
         e.return_code = None;
         e.error = Some("timeout".into());
         e.outcome = ExchangeOutcome::Timeout;
+        let v = serde_json::to_value(&e).unwrap();
+        assert!(v.get("reply").is_none() && v.get("return_code").is_none());
         check(e);
         let mut ev = event();
         ev.outcome = None;
@@ -1128,21 +1137,77 @@ mod tests {
     }
 
     #[test]
-    fn validator_rejects_drift() {
+    fn schemas_reject_drift() {
         let schema = schema_of::<CanFrame>();
-        let mut v = stamped(&can());
-        v["surprise"] = json!(1);
-        assert!(
-            validate(&schema, &v, "")
-                .unwrap_err()
-                .contains("undeclared")
-        );
+        let validator = jsonschema::validator_for(&schema).unwrap();
         let mut v = stamped(&can());
         v["dlc"] = json!("five");
-        assert!(validate(&schema, &v, "").is_err());
+        assert!(!validator.is_valid(&v));
         let mut v = stamped(&can());
         v.as_object_mut().unwrap().remove("id");
-        assert!(validate(&schema, &v, "").is_err());
+        assert!(!validator.is_valid(&v));
+        let mut v = stamped(&can());
+        v["direction"] = json!("sideways");
+        assert!(!validator.is_valid(&v));
+        let mut v = stamped(&can());
+        v["surprise"] = json!(1);
+        assert_eq!(undeclared(&schema, &v, ""), [".surprise"]);
+    }
+
+    #[test]
+    fn optional_fields_have_one_type_and_are_not_required() {
+        let schema = schema_of::<StepResult>();
+        assert_eq!(schema["properties"]["value"]["type"], json!("number"));
+        let required = schema["required"].as_array().unwrap();
+        assert!(!required.contains(&json!("value")));
+        assert!(required.contains(&json!("outcome")));
+        assert!(required.contains(&json!("header")));
+        assert_eq!(
+            schema["properties"]["outcome"]["enum"],
+            json!([
+                "PASS", "FAIL", "ERROR", "ABORTED", "TIMEOUT", "SKIP", "NOT_RUN"
+            ])
+        );
+        let schema = schema_of::<ProcedureEvent>();
+        assert_eq!(schema["properties"]["outcome"]["type"], json!("string"));
+        assert!(
+            !schema["properties"]["outcome"]["enum"]
+                .as_array()
+                .unwrap()
+                .contains(&Value::Null)
+        );
+    }
+
+    #[test]
+    fn tagged_enums_become_one_object() {
+        #[derive(Serialize, JsonSchema)]
+        #[serde(rename_all = "snake_case", tag = "role", content = "index")]
+        enum Role {
+            /// A.
+            First(u32),
+            /// B.
+            Second,
+        }
+        #[derive(Serialize, JsonSchema)]
+        struct Wrapper {
+            role: Role,
+        }
+        impl Payload for Wrapper {
+            const SCHEMA_NAME: &'static str = "test.Wrapper";
+            const TOPIC: &'static str = "/t";
+        }
+        let schema = schema_of::<Wrapper>();
+        let role = &schema["properties"]["role"];
+        assert_eq!(role["type"], json!("object"));
+        assert_eq!(
+            role["properties"]["role"]["enum"],
+            json!(["first", "second"])
+        );
+        assert_eq!(role["required"], json!(["role"]));
+        let validator = jsonschema::validator_for(&schema).unwrap();
+        for r in [Role::First(3), Role::Second] {
+            assert!(validator.is_valid(&stamped(&Wrapper { role: r })));
+        }
     }
 
     #[test]
@@ -1156,19 +1221,30 @@ mod tests {
         let mut e = estimate();
         e.residuals_arcsec.push(f64::NAN);
         assert!(serde_json::to_vec(&e).is_err());
+        let mut t = transform();
+        t.rotation.w = f64::NAN;
+        assert!(serde_json::to_vec(&t).is_err());
     }
 
     #[test]
-    fn log_matches_foxglove_log_field_names() {
-        let schema = schema_of::<LogLine>();
-        let mut keys: Vec<&String> = schema["properties"].as_object().unwrap().keys().collect();
-        keys.sort();
-        assert_eq!(
-            keys,
-            ["file", "level", "line", "message", "name", "timestamp"]
-        );
+    fn log_level_codes() {
         assert_eq!(serde_json::to_value(LogLevel::Error).unwrap(), json!(4));
         assert!(serde_json::from_value::<LogLevel>(json!(9)).is_err());
+        for code in 0..=5 {
+            assert_eq!(LogLevel::from_code(code).unwrap().code(), code);
+        }
+    }
+
+    #[test]
+    fn shaft_frames() {
+        let t = FrameTransform::shaft("star_pitch", 90.0, true).unwrap();
+        assert_eq!(t.parent_frame_id, "star_azimuth_commanded");
+        assert_eq!(t.child_frame_id, "star_pitch_commanded");
+        let half = std::f64::consts::FRAC_1_SQRT_2;
+        assert!((t.rotation.y - half).abs() < 1e-12 && (t.rotation.w - half).abs() < 1e-12);
+        let t = FrameTransform::shaft("ins_azimuth", 0.0, true).unwrap();
+        assert_eq!(t.parent_frame_id, "base");
+        assert!(FrameTransform::shaft("roll", 0.0, false).is_none());
     }
 
     #[test]

@@ -1,7 +1,8 @@
 //! The run recorder: one self-describing MCAP file per run, and the tools that read it.
 //!
-//! Every channel carries JSON messages with a JSON Schema (`jsonschema`), so Foxglove can
-//! decode and plot them ([`messages`]). Metadata records describe the unit under test, the
+//! Every channel carries JSON messages with a JSON Schema (`jsonschema`) generated from its
+//! type, in the form the Foxglove viewers parse, so Foxglove can decode and plot them
+//! ([`messages`]). Metadata records describe the unit under test, the
 //! station and its instruments, the software and the configuration ([`metadata`]); the
 //! configuration file is attached, and the run's result is the last record written.
 //!
@@ -50,15 +51,24 @@
 //! | `/procedure/event` | [`ProcedureEvent`](messages::ProcedureEvent) | `shaftcal.ProcedureEvent` |
 //! | `/estimate` | [`Estimate`](messages::Estimate) | `shaftcal.Estimate` |
 //! | `/procedure/result` | [`StepResult`](messages::StepResult) | `shaftcal.StepResult` |
-//! | `/log` | [`LogLine`](messages::LogLine) | `foxglove.Log` |
+//! | `/gimbal/tf` | [`FrameTransform`](messages::FrameTransform) | `foxglove.FrameTransform` |
+//! | `/log` | [`LogLine`](messages::LogLine) (the `tracing` events, [`log`]) | `foxglove.Log` |
 //!
 //! Metadata records, in the order a run writes them: `software` (by [`Recorder::create`]),
 //! `dut`, `station`, `foxglove`, `configuration` (+ the file as an attachment), and `result`
 //! (by [`Recorder::finish`], last).
 //!
 //! The tools ([`info`], [`doctor`], [`recover`], [`read_messages`], [`read_typed`],
-//! [`read_attachment`]) read any MCAP file, not only ours, and check every CRC.
+//! [`read_attachment`]) read any MCAP file, not only ours, and check every CRC; [`export`]
+//! writes a recording's CAN frames as candump or Vector ASC logs and any channel as CSV.
+//!
+//! With [`RecorderOptions::live`] every channel is also served live to Foxglove ([`live`]): the
+//! same bytes, handed to the SDK's per-client queues without waiting. At the end of a run the
+//! reports go in as attachments ([`Recorder::attach_files`]).
 
+pub mod export;
+pub mod live;
+pub mod log;
 pub mod messages;
 pub mod metadata;
 mod scan;
@@ -77,9 +87,10 @@ use std::sync::{Arc, Mutex, PoisonError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
+use foxglove::{PartialMetadata, RawChannel};
 use serde::Serialize;
 
-use messages::{Payload, StampField, Time, schema_of};
+use messages::{LogLine, Payload, StampField, Time, schema_of};
 use metadata::{Configuration, MetadataRecord, RunResult, to_map};
 use writer::{Cmd, DurableFile, WriterThread};
 
@@ -166,6 +177,9 @@ pub enum RecordError {
         /// The topic.
         topic: String,
     },
+    /// The live view failed.
+    #[error(transparent)]
+    Live(#[from] live::LiveError),
     /// A recorded payload does not decode as the requested type.
     #[error("message {sequence} on {topic} does not decode: {source}")]
     Decode {
@@ -203,6 +217,8 @@ pub struct RecorderOptions {
     pub sync_on_flush: bool,
     /// What a full queue does.
     pub backpressure: Backpressure,
+    /// Serve every channel live too ([`live`]).
+    pub live: Option<live::LiveView>,
 }
 
 impl Default for RecorderOptions {
@@ -215,6 +231,7 @@ impl Default for RecorderOptions {
             compress: true,
             sync_on_flush: true,
             backpressure: Backpressure::Reject,
+            live: None,
         }
     }
 }
@@ -336,12 +353,16 @@ pub(crate) struct Shared {
     written: AtomicU64,
     flushes: AtomicU64,
     registry: Mutex<Registry>,
+    live: Option<live::LiveView>,
 }
+
+/// A registered topic: its channel id, schema name, sequence counter and live channel.
+type TopicEntry = (u16, &'static str, Arc<AtomicU32>, Option<Arc<RawChannel>>);
 
 #[derive(Default)]
 struct Registry {
     schemas: HashMap<&'static str, u16>,
-    topics: HashMap<String, (u16, &'static str, Arc<AtomicU32>)>,
+    topics: HashMap<String, TopicEntry>,
     next_schema: u16,
     next_channel: u16,
 }
@@ -476,6 +497,7 @@ impl Recorder {
                 next_channel: 1,
                 ..Registry::default()
             }),
+            live: options.live.clone(),
         });
         let (tx, rx) = sync_channel(options.queue_capacity.max(1));
         let thread = WriterThread {
@@ -526,7 +548,7 @@ impl Recorder {
             .registry
             .lock()
             .unwrap_or_else(PoisonError::into_inner);
-        if let Some((id, schema, seq)) = reg.topics.get(topic) {
+        if let Some((id, schema, seq, live)) = reg.topics.get(topic) {
             if *schema != T::SCHEMA_NAME {
                 return Err(RecordError::TopicConflict {
                     topic: topic.to_owned(),
@@ -534,15 +556,19 @@ impl Recorder {
                     requested: T::SCHEMA_NAME,
                 });
             }
-            return Ok(self.handle(*id, topic, seq.clone()));
+            return Ok(self.handle(*id, topic, seq.clone(), live.clone()));
         }
+        let data = serde_json::to_vec(&schema_of::<T>()).map_err(RecordError::Encode)?;
+        let live = match &self.shared.live {
+            Some(view) => Some(view.channel(topic, T::SCHEMA_NAME, data.clone())?),
+            None => None,
+        };
         // Sending under the lock keeps schema → channel → message order in the queue.
         let schema_id = match reg.schemas.get(T::SCHEMA_NAME) {
             Some(id) => *id,
             None => {
                 let id = reg.next_schema;
                 reg.next_schema = id.checked_add(1).ok_or(RecordError::TooManyChannels)?;
-                let data = serde_json::to_vec(&schema_of::<T>()).map_err(RecordError::Encode)?;
                 send_control(
                     &self.shared,
                     &self.tx,
@@ -570,22 +596,56 @@ impl Recorder {
         let seq = Arc::new(AtomicU32::new(0));
         match reg.topics.entry(topic.to_owned()) {
             Entry::Vacant(v) => {
-                v.insert((id, T::SCHEMA_NAME, seq.clone()));
+                v.insert((id, T::SCHEMA_NAME, seq.clone(), live.clone()));
             }
             Entry::Occupied(_) => unreachable!("checked above under the same lock"),
         }
-        Ok(self.handle(id, topic, seq))
+        Ok(self.handle(id, topic, seq, live))
     }
 
-    fn handle<T: Payload>(&self, id: u16, topic: &str, seq: Arc<AtomicU32>) -> Channel<T> {
+    fn handle<T: Payload>(
+        &self,
+        id: u16,
+        topic: &str,
+        seq: Arc<AtomicU32>,
+        live: Option<Arc<RawChannel>>,
+    ) -> Channel<T> {
         Channel {
             id,
             topic: topic.into(),
             seq,
             tx: self.tx.clone(),
             shared: self.shared.clone(),
+            live,
             _payload: PhantomData,
         }
+    }
+
+    /// Sends the process's `tracing` events at INFO and above to this recording's `/log`
+    /// (`foxglove.Log`) until the guard is dropped. Needs the subscriber of [`log::init`].
+    pub fn capture_log(&self) -> Result<log::LogCapture, RecordError> {
+        Ok(log::capture(self.channel::<LogLine>()?))
+    }
+
+    /// Attaches the files the run wrote (its reports), each under its file name, with a media
+    /// type from its extension. Call after writing them and before [`finish`](Self::finish).
+    pub fn attach_files<P: AsRef<Path>>(
+        &self,
+        files: impl IntoIterator<Item = P>,
+    ) -> Result<(), RecordError> {
+        for path in files {
+            let path = path.as_ref();
+            let data = std::fs::read(path).map_err(|source| RecordError::Read {
+                path: path.to_owned(),
+                source,
+            })?;
+            let name = path.file_name().map_or_else(
+                || path.display().to_string(),
+                |n| n.to_string_lossy().into_owned(),
+            );
+            self.attach(&name, media_type_of(&name), data)?;
+        }
+        Ok(())
     }
 
     /// Logs `msg` now on `T`'s default topic. For low-rate events; hot paths keep a
@@ -684,6 +744,7 @@ impl Recorder {
     /// the file to its final name. Any error since the start is returned here; the file then
     /// stays `.mcap.part` (use [`recover`]).
     pub fn finish(mut self, result: &RunResult) -> Result<Finished, RecordError> {
+        self.close_live();
         let (ack, done) = sync_channel(1);
         let outcome = match self.tx.send(Cmd::Finish {
             result: result.clone(),
@@ -697,6 +758,20 @@ impl Recorder {
             let _ = thread.join();
         }
         outcome?
+    }
+
+    /// Unadvertises the live channels: the recording is over.
+    fn close_live(&self) {
+        let reg = self
+            .shared
+            .registry
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner);
+        for (_, _, _, live) in reg.topics.values() {
+            if let Some(live) = live {
+                live.close();
+            }
+        }
     }
 
     fn gone(&self) -> RecordError {
@@ -714,6 +789,7 @@ impl Drop for Recorder {
     /// closed with its summary but keeps the `.part` name and has no `result` record.
     fn drop(&mut self) {
         if let Some(thread) = self.thread.take() {
+            self.close_live();
             let _ = self.tx.send(Cmd::Abandon);
             let _ = thread.join();
         }
@@ -725,6 +801,11 @@ fn media_type_of(name: &str) -> &'static str {
         Some("toml") => "application/toml",
         Some("json") => "application/json",
         Some("yaml" | "yml") => "application/yaml",
+        Some("xml") => "application/xml",
+        Some("html" | "htm") => "text/html",
+        Some("csv") => "text/csv",
+        Some("svg") => "image/svg+xml",
+        Some("png") => "image/png",
         _ => "text/plain",
     }
 }
@@ -736,6 +817,7 @@ pub struct Channel<T> {
     seq: Arc<AtomicU32>,
     tx: SyncSender<Cmd>,
     shared: Arc<Shared>,
+    live: Option<Arc<RawChannel>>,
     _payload: PhantomData<fn(&T)>,
 }
 
@@ -747,6 +829,7 @@ impl<T> Clone for Channel<T> {
             seq: self.seq.clone(),
             tx: self.tx.clone(),
             shared: self.shared.clone(),
+            live: self.live.clone(),
             _payload: PhantomData,
         }
     }
@@ -810,6 +893,10 @@ impl<T: Payload> Channel<T> {
             }),
         }
         .map_err(RecordError::Encode)?;
+        if let Some(live) = &self.live {
+            // Queued per client by the SDK; nothing is done without a subscriber.
+            live.log_with_meta(&data, PartialMetadata::with_log_time(log_time));
+        }
         let sequence = self.seq.fetch_add(1, Ordering::Relaxed);
         self.shared.send_message(
             &self.tx,

@@ -198,7 +198,7 @@ impl DriveGuard {
                 axis: st.name,
                 state: st
                     .state
-                    .map_or_else(|| "silent".to_string(), |s| format!("{s:?}")),
+                    .map_or_else(|| "silent".to_string(), |s| s.as_str().to_string()),
             });
         }
         Ok(g.move_axis(id, deg).await?)

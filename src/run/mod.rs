@@ -53,6 +53,8 @@ pub struct RunOptions {
     pub progress: bool,
     /// Print the current step as plain lines on standard error (when there are no bars).
     pub step_lines: bool,
+    /// Serve the run's channels live on this address (Foxglove WebSocket).
+    pub live: Option<std::net::SocketAddr>,
 }
 
 /// What a finished run reports.
@@ -124,7 +126,15 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
     let sha = hex(&Sha256::digest(&config_bytes));
     let out_root = opts.out.clone().unwrap_or_else(|| cfg.output_dir.clone());
     let (run_id, dir) = new_run_folder(&out_root, &sanitize(&cfg.unit.serial))?;
-    let recorder = Recorder::create(dir.join("run.mcap"), RecorderOptions::default())?;
+    let live = crate::record::live::serve(opts.live, "shaftcal run").await?;
+    let recorder = Recorder::create(
+        dir.join("run.mcap"),
+        RecorderOptions {
+            live,
+            ..RecorderOptions::default()
+        },
+    )?;
+    let _log = recorder.capture_log()?;
     let started = utc_now();
     let operator_name = opts
         .operator
@@ -208,6 +218,9 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
                 source,
             }
         })?;
+    if let Err(e) = recorder.attach_files(&files) {
+        tracing::warn!(error = %e, "the reports could not be attached to the run log");
+    }
     let motion = session.motion_time();
     let measuring = session.measuring();
     session.stop_devices();
@@ -295,6 +308,7 @@ fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
 /// The fallible part of a run: connect, identify, acquire. Returns at the first error, on a signal
 /// or when a drive's link is lost (racing every wait, the operator's prompt included); the caller
 /// tears down after it.
+#[allow(clippy::too_many_arguments)] // the run's state, passed as it is
 async fn body(
     cfg: &BenchConfig,
     recorder: &Recorder,
@@ -309,14 +323,7 @@ async fn body(
         r = session.connect(cfg, recorder) => r.map_err(BenchError::Connect)?,
         _ = shutdown.recv() => return Err(BenchError::Aborted),
     }
-    recorder
-        .metadata(&crate::record::metadata::Station {
-            station_id: cfg.station.name.clone(),
-            host: None,
-            operator: Some(operator_name.to_string()),
-            instruments: session.instrument_records(),
-        })
-        .map_err(|e| BenchError::Record(e.to_string()))?;
+    write_station(recorder, cfg, session, operator_name)?;
     let mut links = session.link_watch();
     let Some(bench) = session.bench.as_mut() else {
         return Err(BenchError::Connect("the bench is not connected".into()));
@@ -380,15 +387,33 @@ async fn body(
     progress.finish();
     result?;
     if !recorder.health().is_ok() {
-        return Err(BenchError::Record(format!(
-            "the run log failed: {:?}",
-            recorder.health()
-        )));
+        let health = recorder.health();
+        return Err(BenchError::Record(match health.failure {
+            Some(why) => format!("the run log failed: {why}"),
+            None => format!("the run log dropped {} messages", health.dropped),
+        }));
     }
     Ok(())
 }
 
-fn write_run_metadata(
+/// The station, its operator and the instruments as identified at connect.
+pub(crate) fn write_station(
+    recorder: &Recorder,
+    cfg: &BenchConfig,
+    session: &Session,
+    operator: &str,
+) -> Result<(), BenchError> {
+    recorder
+        .metadata(&crate::record::metadata::Station {
+            station_id: cfg.station.name.clone(),
+            host: None,
+            operator: Some(operator.to_string()),
+            instruments: session.instrument_records(),
+        })
+        .map_err(|e| BenchError::Record(e.to_string()))
+}
+
+pub(crate) fn write_run_metadata(
     recorder: &Recorder,
     cfg: &BenchConfig,
     config_path: &Path,

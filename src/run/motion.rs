@@ -11,13 +11,14 @@ use super::guard::{DriveError, DriveGuard};
 use crate::gimbal::AxisId;
 use crate::procedure::bench::BenchError;
 use crate::record::Channel;
-use crate::record::messages::AxisStatus;
+use crate::record::messages::{AxisStatus, FrameTransform};
 use crate::simbench::hil::Motion;
 
 /// Moves through the guard.
 pub struct GimbalMotion {
     drives: Arc<Mutex<DriveGuard>>,
     status: Channel<AxisStatus>,
+    transforms: Channel<FrameTransform>,
     /// Total time of the moves.
     pub motion: Duration,
 }
@@ -39,11 +40,17 @@ pub(crate) fn axis_key(shaft: ShaftId) -> &'static str {
 }
 
 impl GimbalMotion {
-    /// Motion over `drives`, logging each move's status on `status`.
-    pub fn new(drives: Arc<Mutex<DriveGuard>>, status: Channel<AxisStatus>) -> Self {
+    /// Motion over `drives`, logging each move's status on `status` and the shaft's true and
+    /// commanded frames on `transforms`.
+    pub fn new(
+        drives: Arc<Mutex<DriveGuard>>,
+        status: Channel<AxisStatus>,
+        transforms: Channel<FrameTransform>,
+    ) -> Self {
         Self {
             drives,
             status,
+            transforms,
             motion: Duration::ZERO,
         }
     }
@@ -74,14 +81,17 @@ impl Motion for GimbalMotion {
             target_deg: Some(r.target_deg),
             velocity_deg_s: None,
             statusword: r.statusword,
-            state: st
-                .state
-                .map_or_else(|| "unknown".into(), |s| format!("{s:?}")),
+            state: st.state.map_or("unknown", |s| s.as_str()).into(),
             target_reached: r.statusword & 0x0400 != 0,
             fault: r.statusword & 0x0008 != 0,
             warning: r.statusword & 0x0080 != 0,
             internal_limit: r.statusword & 0x0800 != 0,
         });
+        for (deg, commanded) in [(r.actual_deg, false), (r.target_deg, true)] {
+            if let Some(tf) = FrameTransform::shaft(axis_key(shaft), deg, commanded) {
+                let _ = self.transforms.log(&tf);
+            }
+        }
         Ok(r.actual_deg)
     }
 }

@@ -75,7 +75,7 @@ pub(crate) fn log_results(recorder: &Recorder, e: &Evaluation) {
 }
 
 /// A measurement as logged for `shaftcal analyze`.
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 #[serde(transparent)]
 pub struct MeasurementRecord(pub Measurement);
 
@@ -87,21 +87,6 @@ impl MeasurementRecord {
 impl record::messages::Payload for MeasurementRecord {
     const SCHEMA_NAME: &'static str = "shaftcal.Measurement";
     const TOPIC: &'static str = "/procedure/measurement";
-    fn json_schema() -> serde_json::Value {
-        serde_json::json!({
-            "type": "object",
-            "description": "one sighting of the procedure: step, role, station, instrument, target, shaft angles (deg) and the face pairs (rad)",
-            "properties": {
-                "step": {"type": "string"},
-                "station": {"type": "string"},
-                "instrument": {"type": "string"},
-                "shafts_deg": {"type": "array", "items": {"type": "number"}},
-                "index": {"type": "integer"},
-                "pairs": {"type": "array", "items": {"type": "object", "properties": {
-                    "hz1": {"type": "number"}, "v1": {"type": "number"}, "hz2": {"type": "number"}, "v2": {"type": "number"}}}}
-            }
-        })
-    }
 }
 
 /// A GeoCOM exchange record as logged.

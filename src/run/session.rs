@@ -129,7 +129,7 @@ impl Session {
         for a in AxisId::ALL {
             let ax = gimbal.axis(a);
             self.drive_ids.push(serde_json::json!({
-                "axis": format!("{a:?}"),
+                "axis": a.as_str(),
                 "node_id": ax.node().get(),
                 "device_name": ax.device_name(),
                 "device_type": format!("0x{:08X}", ax.device_type()),
@@ -173,7 +173,8 @@ impl Session {
             }
             _ => None,
         };
-        let motion = FaultInjection::new(GimbalMotion::new(guard, status), fault);
+        let transforms = recorder.channel().map_err(|e| e.to_string())?;
+        let motion = FaultInjection::new(GimbalMotion::new(guard, status, transforms), fault);
         let operator = match &self.devices {
             Some(d) => Operator::Simulated {
                 world: d.world.clone(),
@@ -248,7 +249,7 @@ impl Session {
                 role: format!("theodolite {k}"),
                 model: i.name.clone(),
                 serial: i.serial.to_string(),
-                firmware: i.firmware.as_ref().map(|f| format!("{f:?}")),
+                firmware: i.firmware.as_ref().map(ToString::to_string),
                 port: self.ports.get(k).cloned(),
                 calibration_due: None,
             })
@@ -257,7 +258,7 @@ impl Session {
             v.push(record::metadata::Instrument {
                 role: format!("drive {}", d["axis"].as_str().unwrap_or("")),
                 model: d["device_name"].as_str().unwrap_or("").to_string(),
-                serial: d["identity"].as_str().unwrap_or("").to_string(),
+                serial: d["identity"]["serial"].to_string(),
                 firmware: None,
                 port: Some(format!("CANopen node {}", d["node_id"])),
                 calibration_due: None,

@@ -9,7 +9,7 @@ use shaftcal_sim::bench::ShaftId;
 use super::record::{MeasurementRecord, to_record_outcome};
 use super::session::Session;
 use super::signals::Shutdown;
-use super::{RunError, catch_panics, new_run_folder};
+use super::{RunError, catch_panics, new_run_folder, write_run_metadata, write_station};
 use crate::config::BenchConfig;
 use crate::procedure::bench::{Bench, BenchError, StationId, Target};
 use crate::procedure::measure::{Measurement, Role, Step};
@@ -83,6 +83,12 @@ pub async fn ad_hoc_sweep(args: &crate::cli::SweepArgs) -> Result<SweepSummary, 
     let out_root = args.out.clone().unwrap_or_else(|| cfg.output_dir.clone());
     let (_, dir) = new_run_folder(&out_root, &format!("sweep-{}", args.axis))?;
     let recorder = Recorder::create(dir.join("sweep.mcap"), RecorderOptions::default())?;
+    let _log = recorder.capture_log()?;
+    let config_bytes = std::fs::read(&args.config).map_err(|source| RunError::Io {
+        path: args.config.clone(),
+        source,
+    })?;
+    write_run_metadata(&recorder, &cfg, &args.config, config_bytes)?;
     let mut csv =
         String::from("position_deg,actual_deg,hz_deg,zenith_deg,collimation_as,index_as\n");
 
@@ -163,6 +169,7 @@ impl SweepPlan<'_> {
             r = session.connect(self.cfg, recorder) => r.map_err(BenchError::Connect)?,
             _ = shutdown.recv() => return Err(BenchError::Aborted),
         }
+        write_station(recorder, self.cfg, session, &self.cfg.station.operator)?;
         let meas = recorder
             .channel_on::<MeasurementRecord>(MeasurementRecord::TOPIC)
             .map_err(|e| BenchError::Record(e.to_string()))?;
