@@ -448,7 +448,7 @@ mod tests {
             Err(SweepError::TooManyPositions { .. })
         ));
         assert!(sweep_targets(f64::NEG_INFINITY, 80.0, 1.0).is_err());
-        assert_eq!(sweep_targets(0.0, 1.0, 1e-4).unwrap().len(), 10_001);
+        assert_eq!(sweep_targets(0.0, 0.5, 1e-4).unwrap().len(), 5_001);
     }
 
     #[test]
