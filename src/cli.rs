@@ -79,6 +79,92 @@ pub enum Command {
     Mcap(McapCommand),
     /// An ad-hoc recorded sweep of one axis with a theodolite reading at each position.
     Sweep(SweepArgs),
+    /// Factory results: the database of finished runs (lists, unit histories, trends, bench
+    /// health, export, import, sync).
+    Results(ResultsArgs),
+}
+
+/// `shaftcal results ...`: which database, and the question.
+#[derive(Debug, Args)]
+pub struct ResultsArgs {
+    /// Database URL (postgres://user@host/db or sqlite:FILE). Default: SHAFTCAL_RESULTS_URL,
+    /// else the configuration's [results] url, else results.sqlite in the runs folder.
+    #[arg(long, global = true)]
+    pub db: Option<String>,
+    /// A bench configuration: its [results] table and output_dir.
+    #[arg(long, short, global = true)]
+    pub config: Option<PathBuf>,
+    /// The runs folder (run folders and the default database). Default: the configuration's
+    /// output_dir, else `runs`.
+    #[arg(long, global = true)]
+    pub runs: Option<PathBuf>,
+    /// Print JSON instead of a table (list, unit, trend, bench).
+    #[arg(long, global = true)]
+    pub json: bool,
+    /// The question.
+    #[command(subcommand)]
+    pub command: ResultsCommand,
+}
+
+/// The `shaftcal results` subcommands.
+#[derive(Debug, Subcommand)]
+pub enum ResultsCommand {
+    /// Stored runs, oldest first.
+    List {
+        /// Only this unit serial.
+        #[arg(long)]
+        serial: Option<String>,
+        /// Only this verdict: PASS, FAIL, ERROR, ABORTED.
+        #[arg(long)]
+        verdict: Option<String>,
+        /// Only runs started on or after: YYYY-MM-DD (UTC) or an RFC 3339 time.
+        #[arg(long)]
+        since: Option<String>,
+        /// Only this station.
+        #[arg(long)]
+        station: Option<String>,
+    },
+    /// A unit's history: every run, retests, the estimates over time.
+    Unit {
+        /// The unit serial.
+        serial: String,
+    },
+    /// Control chart of a requirement id (e.g. pitch_shaft_tilt) or an estimate (e.g.
+    /// eps_theta.kappa) over the production, with rules and Cpk.
+    Trend {
+        /// Requirement id or estimate name.
+        param: String,
+        /// Write the self-contained HTML chart here.
+        #[arg(long)]
+        html: Option<PathBuf>,
+        /// Every run (default: each unit's latest PASS).
+        #[arg(long)]
+        all_runs: bool,
+    },
+    /// Bench health: each theodolite's own errors over time against its reference. Exit 1 if
+    /// one has moved beyond the tolerance.
+    Bench {
+        /// Tolerance, arcsec (default: [results] instrument_tolerance_as, 5).
+        #[arg(long)]
+        tolerance_as: Option<f64>,
+    },
+    /// Every stored value as CSV (long form: one row per run and parameter).
+    Export {
+        /// CSV (the only format).
+        #[arg(long, required = true)]
+        csv: bool,
+        /// Write to this file (default: standard output).
+        #[arg(long, short)]
+        out: Option<PathBuf>,
+    },
+    /// Store past run folders (a folder of run folders imports each).
+    Import {
+        /// Run folders, or folders of run folders.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+    },
+    /// Store the records that runs could not store (results-pending.json in the run folders).
+    Sync,
 }
 
 /// `shaftcal sim ...`

@@ -7,6 +7,7 @@
 //! * [`model_eval`]: the JSON batch interface of the model (`shaftcal model eval`).
 //! * [`budget`]: the error budget of the paper's section 5 and its Monte Carlo extension.
 //! * [`plot`]: dependency-free SVG line plots and histograms for reports.
+//! * [`results`]: every finished run in a database (SQLite or PostgreSQL), trends, bench health.
 
 #![warn(missing_docs)]
 
@@ -25,6 +26,7 @@ pub mod plan;
 pub mod plot;
 pub mod procedure;
 pub mod record;
+pub mod results;
 pub mod run;
 pub mod simbench;
 pub mod tools;

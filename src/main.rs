@@ -10,6 +10,8 @@ use shaftcal::budget::{self, BudgetConfig};
 use shaftcal::cli::{BudgetArgs, Cli, Command, McapCommand, ModelCommand, SimCommand};
 use shaftcal::procedure::requirements::Outcome;
 
+mod results_cmd;
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     shaftcal::record::log::init();
@@ -75,6 +77,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Mcap(McapCommand::Export(args)) => mcap_export(&args),
         Command::Sweep(args) => runtime()?.block_on(shaftcal::tools::sweep(args)),
+        Command::Results(args) => runtime()?.block_on(results_cmd::run(args)),
     }
 }
 

@@ -7,6 +7,7 @@
 
 pub mod bench_time;
 pub mod decision;
+pub mod results;
 pub mod span;
 pub mod validate;
 
@@ -69,6 +70,9 @@ pub struct BenchConfig {
     /// The theodolites' configured reading noise (docs/method/uncertainty.md).
     #[serde(default)]
     pub instrument_noise: Option<decision::InstrumentNoise>,
+    /// Where finished runs are stored (`[results]`).
+    #[serde(default)]
+    pub results: results::ResultsConfig,
 }
 
 fn default_output_dir() -> PathBuf {
@@ -881,7 +885,7 @@ impl BenchConfig {
             }
             _ => {}
         }
-        Ok(())
+        self.results.validate()
     }
 }
 

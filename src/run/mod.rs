@@ -141,6 +141,9 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
         .clone()
         .unwrap_or_else(|| cfg.station.operator.clone());
     write_run_metadata(&recorder, &cfg, config_path, config_bytes)?;
+    for w in crate::results::hook::bench_warnings(&cfg.results, &out_root, &cfg.station.name).await {
+        eprintln!("warning: {w}");
+    }
 
     // The fallible body, then the teardown, whatever the body did.
     let mut session = Session::default();
@@ -254,6 +257,9 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
             stop_reason = Some(format!("the run log could not be finished: {e}"));
         }
     }
+    let stored = crate::results::hook::after_run(&cfg.results, &out_root, &dir).await;
+    stored.notes.iter().for_each(|n| eprintln!("{n}"));
+    files.extend(stored.files);
     Ok(RunSummary {
         dir,
         verdict,
