@@ -14,7 +14,6 @@
 //! The PostgreSQL database named in the URL is emptied first (its tables are dropped).
 
 #[path = "../tests/results_support/mod.rs"]
-#[allow(dead_code)]
 mod support;
 
 use std::time::{Duration, Instant};

@@ -346,9 +346,9 @@ impl RunRecord {
             ("pitch_8b", ["kappa", "i"], &e.pitch_reversal),
         ] {
             if let Some(s) = shaft {
-                for k in 0..2 {
+                for (k, comp) in comps.iter().enumerate() {
                     put(
-                        &format!("{prefix}.{}", comps[k]),
+                        &format!("{prefix}.{comp}"),
                         s.tilt.value_as[k],
                         Some(s.tilt.sigma_as[k]),
                         "arcsec",
