@@ -23,7 +23,7 @@ pub enum Command {
     #[command(subcommand)]
     Model(ModelCommand),
     /// Run the whole calibration on a bench (real or simulated) and report PASS/FAIL.
-    /// Exit status: 0 PASS, 1 FAIL, 2 ERROR, 3 ABORTED.
+    /// Exit status: 0 PASS, 1 FAIL, 2 ERROR, 3 ABORTED, 4 INDETERMINATE.
     Run {
         /// The bench configuration (bench-configs/*.toml).
         config: PathBuf,

@@ -283,8 +283,14 @@ fn write_fuzz_seed() {
     let rec = Recorder::create(&path, options).unwrap();
     let can = rec.channel::<CanFrame>().unwrap();
     for i in 0u32..40 {
-        can.log(&CanFrame::data("can0", Direction::Rx, 0x185, false, &i.to_le_bytes()))
-            .unwrap();
+        can.log(&CanFrame::data(
+            "can0",
+            Direction::Rx,
+            0x185,
+            false,
+            &i.to_le_bytes(),
+        ))
+        .unwrap();
     }
     rec.finish(&RunResult {
         outcome: Outcome::Pass,

@@ -7,14 +7,21 @@ use serde::{Deserialize, Serialize};
 use super::RunHeader;
 use crate::procedure::estimate::Estimate2;
 use crate::procedure::evaluate::Evaluation;
+use crate::procedure::uncertainty::Source;
 
 /// The comment heading the file (no run data in it: every value is a TOML value).
 const PREAMBLE: &str = "\
 # Shaft compensation table written by shaftcal.
 # Conventions of the error model: FRD frames; tilts t = (t1, t2) of the azimuth shafts and
 # (kappa, i) of the pitch shaft; offsets of eq. 16 with dH_z = -dH_(1). Arcseconds (_as)
-# unless the key names another unit; every value has its 1-sigma beside it (_sigma_as).
+# unless the key names another unit; every value has its 1-sigma beside it (_sigma_as), the
+# degrees of freedom it rests on (dof; absent: infinite, a configured known sigma) and where it
+# comes from (sigma_source: data, configured_reading_noise or combined). cov_as2 is the
+# covariance in arcsec^2: of (t1, t2) or (kappa, i) for a tilt; of cov_order for the offsets.
 ";
+
+/// The order of the offsets' covariance matrix.
+pub const COV_ORDER: [&str; 3] = ["rho_x", "rho_y", "dH_z"];
 
 /// A tilt of two components.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -23,10 +30,17 @@ pub struct Tilt {
     pub value_as: [f64; 2],
     /// 1σ of each component, arcsec.
     pub sigma_as: [f64; 2],
+    /// Covariance of the two components, arcsec².
+    pub cov_as2: [[f64; 2]; 2],
+    /// Degrees of freedom of the covariance; absent: infinite (a configured σ).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub dof: Option<f64>,
+    /// Where the covariance comes from.
+    pub sigma_source: Source,
 }
 
 /// The offsets ΔH_z, ρx, ρy (steps 4–5).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Calib {
     /// ρx, arcsec.
     pub rho_x_as: f64,
@@ -48,6 +62,15 @@ pub struct Calib {
     /// 1σ of ΔH_(1), arcsec.
     #[serde(rename = "dH1_sigma_as")]
     pub dh1_sigma_as: f64,
+    /// Degrees of freedom of the σ; absent: infinite (a configured σ).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub dof: Option<f64>,
+    /// Where the σ come from.
+    pub sigma_source: Source,
+    /// The order of `cov_as2`'s rows and columns: `["rho_x", "rho_y", "dH_z"]`.
+    pub cov_order: [String; 3],
+    /// Covariance of (ρx, ρy, ΔH_z), arcsec² (ΔH_z in arcsec here).
+    pub cov_as2: [[f64; 3]; 3],
 }
 
 /// The whole table. Scalars first, then the tables (TOML's order).
@@ -93,6 +116,9 @@ fn tilt(t: &Estimate2) -> Tilt {
     Tilt {
         value_as: t.value_as.map(|v| round(v, 4)),
         sigma_as: t.sigma_as.map(|v| round(v, 4)),
+        cov_as2: t.cov_as2.map(|r| r.map(|v| round(v, 6))),
+        dof: t.dof,
+        sigma_source: t.source,
     }
 }
 
@@ -118,6 +144,10 @@ impl CompensationTable {
                 dh_z_sigma_as: round(o.dh_sigma_as, 4),
                 dh1_as: round(o.dh1_as, 4),
                 dh1_sigma_as: round(o.dh_sigma_as, 4),
+                dof: o.dof,
+                sigma_source: o.source,
+                cov_order: COV_ORDER.map(String::from),
+                cov_as2: o.cov_as2.map(|r| r.map(|v| round(v, 6))),
             }),
         }
     }
@@ -145,11 +175,17 @@ mod tests {
             eps_beta: Some(Tilt {
                 value_as: [4.0123, -6.5],
                 sigma_as: [0.12, 0.13],
+                cov_as2: [[0.0144, 0.001], [0.001, 0.0169]],
+                dof: Some(16.0),
+                sigma_source: Source::Data,
             }),
             eps_gamma: None,
             eps_theta: Some(Tilt {
                 value_as: [f64::NAN, 1.0],
                 sigma_as: [1.0, 1.0],
+                cov_as2: [[1.0, 0.0], [0.0, 1.0]],
+                dof: None,
+                sigma_source: Source::ConfiguredReadingNoise,
             }),
             calib: Some(Calib {
                 rho_x_as: 1.0,
@@ -160,6 +196,10 @@ mod tests {
                 dh_z_sigma_as: 0.7,
                 dh1_as: -44.44,
                 dh1_sigma_as: 0.7,
+                dof: None,
+                sigma_source: Source::Combined,
+                cov_order: COV_ORDER.map(String::from),
+                cov_as2: [[0.25, 0.01, 0.0], [0.01, 0.25, 0.02], [0.0, 0.02, 0.49]],
             }),
         }
     }

@@ -14,10 +14,11 @@ use crate::procedure::coverage::{self, SweepCoverage, step_number};
 use crate::procedure::estimate::Estimate2;
 use crate::procedure::evaluate::{Evaluation, OffsetsOut, ShaftResult};
 use crate::procedure::measure::{Measurement, Role, Step};
-use crate::procedure::requirements::{Outcome, Requirement};
+use crate::procedure::requirements::{DecisionRule, Kind, Outcome, Requirement};
+use crate::procedure::uncertainty::{Dof, Source};
 
 const CSS: &str = r#"
-:root { --pass:#1a7f37; --fail:#cf222e; --error:#9a6700; --aborted:#57606a; }
+:root { --pass:#1a7f37; --fail:#cf222e; --error:#9a6700; --aborted:#57606a; --indeterminate:#bf8700; }
 * { box-sizing: border-box; }
 body { font-family: "DejaVu Sans", Helvetica, Arial, sans-serif; margin: 1.5em auto; max-width: 1180px;
   padding: 0 1.2em; color: #1f2328; line-height: 1.4; }
@@ -34,13 +35,20 @@ table.kv th { width: 28%; }
   display: inline-block; border-radius: 6px; letter-spacing: 0.05em; }
 .v-PASS { background: var(--pass); } .v-FAIL { background: var(--fail); }
 .v-ERROR { background: var(--error); } .v-ABORTED { background: var(--aborted); }
+.v-INDETERMINATE { background: var(--indeterminate); }
 .summary { border-left: 6px solid #888; background: #f6f8fa; padding: 0.6em 1em; margin: 0.8em 0; }
 .summary.s-PASS { border-color: var(--pass); } .summary.s-FAIL { border-color: var(--fail); background: #ffebe9; }
 .summary.s-ERROR { border-color: var(--error); background: #fff8c5; } .summary.s-ABORTED { border-color: var(--aborted); }
+.summary.s-INDETERMINATE { border-color: var(--indeterminate); background: #fff4d6; }
 .summary ul { margin: 0.3em 0; padding-left: 1.3em; }
 .o-PASS { color: var(--pass); font-weight: bold; } .o-FAIL { color: var(--fail); font-weight: bold; }
 .o-ERROR { color: var(--error); font-weight: bold; } .o-ABORTED { color: var(--aborted); font-weight: bold; }
+.o-INDETERMINATE { color: var(--indeterminate); font-weight: bold; }
 tr.row-FAIL td { background: #ffebe9; } tr.row-ERROR td, tr.row-ABORTED td { background: #fff8c5; }
+tr.row-INDETERMINATE td { background: #fff4d6; }
+.risk { margin: 0.3em 0; }
+.howto { border: 1px solid #d0d7de; padding: 0.4em 0.9em; margin: 0.6em 0 1em; }
+.howto p { margin: 0.3em 0; }
 .incomplete { color: var(--error); font-weight: bold; }
 .note { color: #57606a; font-size: 0.9em; }
 figure { margin: 0.8em 0 1.4em; }
@@ -50,9 +58,9 @@ figcaption { font-size: 0.9em; color: #57606a; margin-top: 0.2em; }
 .signoff th { width: 18%; }
 @media print {
   body { margin: 0; max-width: none; font-size: 10pt; }
-  .verdict, .summary, tr.row-FAIL td, tr.row-ERROR td, tr.row-ABORTED td, th {
+  .verdict, .summary, tr.row-FAIL td, tr.row-ERROR td, tr.row-ABORTED td, tr.row-INDETERMINATE td, th {
     -webkit-print-color-adjust: exact; print-color-adjust: exact; }
-  table, figure, .summary, .signoff, .keep { break-inside: avoid; page-break-inside: avoid; }
+  table, figure, .summary, .signoff, .keep, .howto { break-inside: avoid; page-break-inside: avoid; }
   h1, h2, h3 { break-after: avoid; page-break-after: avoid; }
   section.sweep { break-before: auto; }
   a { color: inherit; text-decoration: none; }
@@ -81,6 +89,7 @@ pub fn html(header: &RunHeader, cfg: &BenchConfig, e: &Evaluation, ms: &[Measure
                         "Run " b { (header.run_id) } " on " (header.station) ", operator "
                         (header.operator) ", finished " (header.finished_utc) "."
                     }
+                    (risk(e))
                 }
                 (summary(header, e))
                 (requirements_table(cfg, e, &cov))
@@ -113,6 +122,11 @@ fn summary(header: &RunHeader, e: &Evaluation) -> Markup {
         .iter()
         .filter(|r| matches!(r.outcome, Outcome::Error | Outcome::Aborted))
         .collect();
+    let indeterminate: Vec<&Requirement> = e
+        .requirements
+        .iter()
+        .filter(|r| r.outcome == Outcome::Indeterminate)
+        .collect();
     let passed = e
         .requirements
         .iter()
@@ -140,6 +154,25 @@ fn summary(header: &RunHeader, e: &Evaluation) -> Markup {
                             @if r.detail.contains("incomplete sweep") {
                                 span class="incomplete" { " — from an incomplete sweep" }
                             }
+                        }
+                    }
+                }
+            }
+            @if !indeterminate.is_empty() {
+                p { (indeterminate.len()) " requirement" @if indeterminate.len() != 1 { "s" }
+                    " within the guard band of the limit (neither accepted nor rejected; a re-measurement with more sets narrows the band):" }
+                ul class="indeterminate" {
+                    @for r in &indeterminate {
+                        li {
+                            b { (notation::display_name(&r.name)) } " "
+                            (notation::measured(r).unwrap_or_default())
+                            @if let (Some(a), Some(j)) = (r.acceptance_limit, r.rejection_limit) {
+                                ": accepted up to " (notation::value(a, &r.unit)) ", rejected beyond " (notation::value(j, &r.unit))
+                            }
+                            @if let Some(p) = r.p_conforming {
+                                ", P(within limit) = " (notation::probability(p))
+                            }
+                            " (step " (r.step) ")"
                         }
                     }
                 }
@@ -200,6 +233,7 @@ fn requirements_table(cfg: &BenchConfig, e: &Evaluation, cov: &[SweepCoverage]) 
         table class="requirements" {
             thead { tr {
                 th { "requirement" } th { "step" } th { "measured ± 1σ" } th { "limit" }
+                th { "decision rule" } th { "P(within limit)" } th { "risk of the decision" }
                 th { "sweep positions used / planned" } th { "outcome" }
             } }
             tbody {
@@ -209,8 +243,16 @@ fn requirements_table(cfg: &BenchConfig, e: &Evaluation, cov: &[SweepCoverage]) 
                     tr class={ "row-" (o) } id={ "req-" (r.id) } {
                         td { (notation::display_name(&r.name)) }
                         td { (r.step) }
-                        td class="num" { (notation::measured(r).unwrap_or_else(|| "not measured".into())) }
+                        td class="num" {
+                            (notation::measured(r).unwrap_or_else(|| "not measured".into()))
+                            @if let (Some(_), Some(src)) = (r.sigma, r.uncertainty_source) {
+                                br; span class="note" { "ν = " (notation::dof(r.dof)) ", " (notation::source(src)) }
+                            }
+                        }
                         td class="num" { (notation::limit_form(r)) }
+                        td { (decision_cell(r)) }
+                        td class="num" { (r.p_conforming.map_or_else(|| "—".to_string(), notation::probability)) }
+                        td { (risk_cell(r)) }
                         td class="num" {
                             @if let Some((used, measured, planned, complete)) = pos {
                                 (used) " / " (planned)
@@ -224,6 +266,7 @@ fn requirements_table(cfg: &BenchConfig, e: &Evaluation, cov: &[SweepCoverage]) 
                 }
             }
         }
+        (how_to_read(cfg))
         p class="note" {
             "Positions used are those kept in the sweep fits after the outlier rule (a position with a residual component beyond "
             (num(e.outlier_sigmas, 1)) " robust σ, 1.4826 × MAD, is rejected and the fit repeated once). "
@@ -232,6 +275,70 @@ fn requirements_table(cfg: &BenchConfig, e: &Evaluation, cov: &[SweepCoverage]) 
         @let rejected = rejected_lines(e);
         @if !rejected.is_empty() {
             ul class="note" { @for l in &rejected { li { (l) } } }
+        }
+    }
+}
+
+/// The rule and its limits: "guarded acceptance: accept ≤ 28.9″, reject > 31.1″".
+fn decision_cell(r: &Requirement) -> Markup {
+    if r.kind == Kind::Consistency {
+        return html! {
+            "consistency check"
+            @if let Some(a) = r.false_alarm_rate { br; span class="note" { "false-alarm rate " (notation::probability(a)) } }
+        };
+    }
+    let Some(rule) = r.rule else {
+        return html! { "—" };
+    };
+    html! {
+        (notation::rule(rule))
+        @if let (Some(a), Some(j)) = (r.acceptance_limit, r.rejection_limit) {
+            @if rule == DecisionRule::Guarded {
+                br; span class="note" { "accept ≤ " (notation::value(a, &r.unit)) ", reject > " (notation::value(j, &r.unit)) }
+            }
+        }
+    }
+}
+
+/// The probability that the decision taken is wrong.
+fn risk_cell(r: &Requirement) -> Markup {
+    match (r.outcome, r.p_false_accept, r.p_false_reject) {
+        (Outcome::Pass, Some(p), _) => html! { "false accept " (notation::probability(p)) },
+        (Outcome::Fail, _, Some(p)) => html! { "false reject " (notation::probability(p)) },
+        (Outcome::Indeterminate, ..) => html! { "not decided" },
+        _ => html! { "—" },
+    }
+}
+
+/// The run's overall risk, shown beside the verdict.
+fn risk(e: &Evaluation) -> Markup {
+    let r = &e.risk;
+    html! {
+        p class="risk" id="risk" {
+            "Risk of this verdict: probability that an accepted requirement is in truth beyond its limit "
+            b { (notation::probability(r.p_false_accept)) }
+            @if e.verdict == Outcome::Fail && r.p_false_reject > 0.0 {
+                "; that every rejected requirement is in truth within its limit " b { (notation::probability(r.p_false_reject)) }
+            }
+            "; false-alarm rate of the consistency checks together " (notation::probability(r.consistency_false_alarm)) "."
+        }
+    }
+}
+
+/// How to read the decision columns (guarded acceptance per ISO 14253-1 and JCGM 106).
+fn how_to_read(cfg: &BenchConfig) -> Markup {
+    let d = &cfg.limits.decision;
+    html! {
+        div class="howto note keep" {
+            p { b { "How to read the decision. " }
+                "Measured requirements are decided by guarded acceptance (ISO 14253-1, JCGM 106) unless marked simple: "
+                "a value is accepted when it plus the guard band k·u (k = " (num(d.guard_k, 1))
+                ", Student's t for an estimated σ with ν degrees of freedom) is within the limit, rejected when it minus the band is beyond it, "
+                "and INDETERMINATE in between: neither accepted nor rejected. Simple acceptance compares the value itself with the limit. "
+                "The rules are set in [limits.decision] of the configuration." }
+            p { "P(within limit) is the probability that the true value is within the limit, given the measured value and its uncertainty. "
+                "The risk of a decision is the probability that it is wrong: for an accepted value 1 − P(within limit) (false accept), "
+                "for a rejected one P(within limit) (false reject). Consistency checks fail below their stated false-alarm rate." }
         }
     }
 }
@@ -265,7 +372,30 @@ struct Row {
     quantity: String,
     value: String,
     sigma: String,
+    /// Degrees of freedom of the σ and where it comes from.
+    dof: String,
+    source: String,
     basis: String,
+}
+
+impl Row {
+    fn new(
+        quantity: String,
+        value: String,
+        sigma: String,
+        dof: Dof,
+        source: Source,
+        basis: String,
+    ) -> Self {
+        Row {
+            quantity,
+            value,
+            sigma,
+            dof: notation::dof(dof),
+            source: notation::source(source).into(),
+            basis,
+        }
+    }
 }
 
 fn pair(v: [f64; 2], decimals: usize) -> String {
@@ -273,40 +403,73 @@ fn pair(v: [f64; 2], decimals: usize) -> String {
 }
 
 fn tilt_row(quantity: &str, t: &Estimate2, basis: String) -> Row {
-    Row {
-        quantity: quantity.into(),
-        value: pair(t.value_as, 2),
-        sigma: format!("({}″, {}″)", num(t.sigma_as[0], 2), num(t.sigma_as[1], 2)),
+    let rho = t.cov_as2[0][1] / (t.sigma_as[0] * t.sigma_as[1]);
+    let basis = if rho.is_finite() {
+        format!("{basis}; correlation of the components {}", signed(rho, 2))
+    } else {
+        basis
+    };
+    Row::new(
+        quantity.into(),
+        pair(t.value_as, 2),
+        format!("({}″, {}″)", num(t.sigma_as[0], 2), num(t.sigma_as[1], 2)),
+        t.dof,
+        t.source,
         basis,
-    }
+    )
 }
 
 fn offsets_rows(o: &OffsetsOut, what: &str) -> Vec<Row> {
+    let row = |q: String, v: String, u: f64, basis: &str| {
+        Row::new(
+            q,
+            v,
+            format!("{}″", num(u, 2)),
+            o.dof,
+            o.source,
+            basis.into(),
+        )
+    };
+    let c = &o.cov_as2;
+    let r = |i: usize, j: usize| c[i][j] / (c[i][i] * c[j][j]).sqrt();
+    let corr = |i: usize, j: usize| {
+        let v = r(i, j);
+        if v.is_finite() {
+            signed(v, 2)
+        } else {
+            "—".into()
+        }
+    };
     vec![
-        Row {
-            quantity: format!("ΔH₍₁₎ (eq. 1){what}"),
-            value: format!("{}″", signed(o.dh1_as, 2)),
-            sigma: format!("{}″", num(o.dh_sigma_as, 2)),
-            basis: "four mutual-sighting means (step 4)".into(),
-        },
-        Row {
-            quantity: format!("ΔH_z = −ΔH₍₁₎{what}"),
-            value: format!("{}°", signed(o.dh_z_deg, 6)),
-            sigma: format!("{}″", num(o.dh_sigma_as, 2)),
-            basis: String::new(),
-        },
-        Row {
-            quantity: format!("ρx{what}"),
-            value: format!("{}″", signed(o.rho_x_as, 2)),
-            sigma: format!("{}″", num(o.rho_x_sigma_as, 2)),
-            basis: "cube-normal elevations (step 5)".into(),
-        },
-        Row {
-            quantity: format!("ρy{what}"),
-            value: format!("{}″", signed(o.rho_y_as, 2)),
-            sigma: format!("{}″", num(o.rho_y_sigma_as, 2)),
-            basis: "cube-normal elevations (step 5)".into(),
-        },
+        row(
+            format!("ΔH₍₁₎ (eq. 1){what}"),
+            format!("{}″", signed(o.dh1_as, 2)),
+            o.dh_sigma_as,
+            "four mutual-sighting means (step 4)",
+        ),
+        row(
+            format!("ΔH_z = −ΔH₍₁₎{what}"),
+            format!("{}°", signed(o.dh_z_deg, 6)),
+            o.dh_sigma_as,
+            "",
+        ),
+        row(
+            format!("ρx{what}"),
+            format!("{}″", signed(o.rho_x_as, 2)),
+            o.rho_x_sigma_as,
+            "cube-normal elevations (step 5)",
+        ),
+        row(
+            format!("ρy{what}"),
+            format!("{}″", signed(o.rho_y_as, 2)),
+            o.rho_y_sigma_as,
+            &format!(
+                "cube-normal elevations (step 5); correlations ρx–ρy {}, ρx–ΔH_z {}, ρy–ΔH_z {}",
+                corr(0, 1),
+                corr(0, 2),
+                corr(1, 2)
+            ),
+        ),
     ]
 }
 
@@ -332,17 +495,22 @@ fn estimates_table(e: &Evaluation, cov: &[SweepCoverage]) -> Markup {
     let mut rows: Vec<Row> = Vec::new();
     if let Some(a) = e.alignment.last() {
         let basis = format!("attempt {} of {} (steps 1–3)", a.attempt, e.alignment.len());
-        for (q, v) in [
+        for (i, (q, v)) in [
             ("INS alignment residual, roll φ_I", a.roll_as),
             ("INS alignment residual, pitch θ_I", a.pitch_as),
             ("INS alignment residual, heading ψ_I", a.heading_as),
-        ] {
-            rows.push(Row {
-                quantity: q.into(),
-                value: format!("{}″", signed(v, 2)),
-                sigma: "not estimated".into(),
-                basis: basis.clone(),
-            });
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            rows.push(Row::new(
+                q.into(),
+                format!("{}″", signed(v, 2)),
+                format!("{}″", num(a.sigma_as[i], 2)),
+                a.dof,
+                a.source,
+                basis.clone(),
+            ));
         }
     }
     if let Some(o) = &e.offsets {
@@ -360,13 +528,12 @@ fn estimates_table(e: &Evaluation, cov: &[SweepCoverage]) -> Markup {
     ] {
         if let Some(r) = shaft(e, s) {
             rows.push(tilt_row(q, &r.tilt, fit_basis(r, c(s))));
-            if let Some(t) = r.tie_as {
-                rows.push(Row {
-                    quantity: format!("liquid-horizon tie of step {}", step_number(s)),
-                    value: pair(t, 2),
-                    sigma: "not estimated".into(),
-                    basis: "two liquid-horizon readings".into(),
-                });
+            if let Some(t) = &r.tie {
+                rows.push(tilt_row(
+                    &format!("liquid-horizon tie of step {}", step_number(s)),
+                    t,
+                    "two liquid-horizon readings".into(),
+                ));
             }
         }
     }
@@ -377,28 +544,38 @@ fn estimates_table(e: &Evaluation, cov: &[SweepCoverage]) -> Markup {
             "inverse-variance mean of γ = 0° and 180°".into(),
         ));
     }
-    if let Some(v) = e.return_to_zero_as {
-        rows.push(Row {
-            quantity: "return to zero (V1): largest change of a normal's elevation".into(),
-            value: format!("{}″", num(v, 2)),
-            sigma: "not estimated".into(),
-            basis: String::new(),
-        });
+    if let Some(q) = &e.return_to_zero {
+        rows.push(Row::new(
+            "return to zero (V1): largest change of a normal's elevation".into(),
+            format!("{}″", num(q.value, 2)),
+            format!("{}″", num(q.u, 2)),
+            q.dof,
+            q.source,
+            String::new(),
+        ));
     }
     html! {
         h2 id="estimates" { "Estimates" }
         table class="estimates" {
-            thead { tr { th { "quantity" } th { "value" } th { "1σ" } th { "basis" } } }
+            thead { tr { th { "quantity" } th { "value" } th { "1σ" } th { "ν" } th { "σ from" } th { "basis" } } }
             tbody {
                 @for r in &rows {
                     tr {
                         td { (r.quantity) }
                         td class="num" { (r.value) }
                         td class="num" { (r.sigma) }
+                        td class="num" { (r.dof) }
+                        td { (r.source) }
                         td class="note" { (r.basis) }
                     }
                 }
             }
+        }
+        p class="note" {
+            "1σ: standard uncertainty. ν: the degrees of freedom it rests on (∞: a configured, known σ). "
+            "σ from: the scatter of this run's data, the configured reading noise of the theodolites "
+            "(one set per sighting), or the configured noise as a prior combined with the data. "
+            "Covariances of (ρx, ρy, ΔH_z) and of each tilt's components are in report.json and compensation.toml."
         }
     }
 }
@@ -821,7 +998,9 @@ fn prediction(e: &Evaluation) -> Markup {
     html! {
         h2 id="prediction" { "Predicted transfer errors after compensation (V4)" }
         p {
-            "After compensation the residual tilts are drawn from N(0, Σ̂) of the estimates and the offsets' error from their repeatability; "
+            "After compensation the residual parameters are the estimation errors: the tilts and the offsets (ρx, ρy, ΔH_z) are drawn, each group with its full covariance Σ̂ "
+            "(a multivariate Student t where Σ̂ rests on finite degrees of freedom), and propagated through the error model; "
+            "the repeat difference of the offsets (V2) does not enter, it is a consistency check. "
             (c.draws) " draws over the sweep θ −80° … +80° (schedule " (c.schedule) "). "
             "Worst heading CNS → INS per sweep: p50 " (num(c.heading_to_ins.p50, 2)) "″, p99.73 "
             (num(c.heading_to_ins.p99_73, 2)) "″. Worst level INS → CNS: p50 " (num(c.level_to_star.p50, 2))

@@ -4,8 +4,12 @@
 //!
 //! - `time` on every test case (the wall time of the steps the requirement rests on; 0 for one
 //!   computed after the acquisition) and on the suite (the run's wall time);
-//! - a failure (`type="out_of_limit"`) for a requirement measured beyond its limit, an error
+//! - a failure (`type="out_of_limit"`) for a requirement measured beyond its limit, a failure
+//!   (`type="indeterminate"`) for one within the guard band of its limit, an error
 //!   (`type="not_measured"`, `"aborted"` or `"incomplete_sweep"`) for one that was not decided;
+//! - the uncertainty (1σ, ν, source), the decision rule with its limits, the probability of
+//!   conformance and the risk of the decision in each failure's text and in the suite's
+//!   `system-out` line of every requirement (the schema has no per-testcase `system-out`);
 //! - `<properties>` with the unit, software version, configuration hash, operator, station and
 //!   log; `hostname` is the machine's host name.
 
@@ -127,6 +131,10 @@ fn verdict_of(r: &Requirement) -> Option<(&'static str, &'static str)> {
         Outcome::Error if incomplete => Some(("error", "incomplete_sweep")),
         Outcome::Error => Some(("error", "not_measured")),
         Outcome::Aborted => Some(("error", "aborted")),
+        // A failure, not an error: the measurement worked and the unit is not accepted, which is
+        // what CI servers (Jenkins, GitLab, GitHub reporters) show as a failed test and count in
+        // `failures`; an `error` reads as a broken test harness and some tools retry or hide it.
+        // The type tells it apart from a measured exceedance.
         Outcome::Indeterminate => Some(("failure", "indeterminate")),
     }
 }
@@ -136,7 +144,7 @@ pub fn junit_xml(header: &RunHeader, e: &Evaluation) -> io::Result<String> {
     let failures = e
         .requirements
         .iter()
-        .filter(|r| r.outcome == Outcome::Fail)
+        .filter(|r| matches!(r.outcome, Outcome::Fail | Outcome::Indeterminate))
         .count();
     let errors = e
         .requirements
@@ -180,7 +188,17 @@ pub fn junit_xml(header: &RunHeader, e: &Evaluation) -> io::Result<String> {
             r.id,
             notation::display_name(&r.detail)
         ));
+        let d = notation::decision(r);
+        if !d.is_empty() {
+            out.push_str(&format!("  {d}\n"));
+        }
     }
+    out.push_str(&format!(
+        "run risk: false accept {}, false reject {}, consistency false alarm {}\n",
+        notation::probability(e.risk.p_false_accept),
+        notation::probability(e.risk.p_false_reject),
+        notation::probability(e.risk.consistency_false_alarm)
+    ));
     let mut err = String::new();
     if let Some(why) = &header.stop_reason {
         err.push_str(&format!("the run stopped: {why}\n"));
@@ -231,18 +249,28 @@ pub fn junit_xml(header: &RunHeader, e: &Evaluation) -> io::Result<String> {
                             el.write_empty()?;
                         }
                         Some((kind, ty)) => {
-                            let message = xml_chars(&match notation::beyond(r) {
+                            let decision = notation::decision(r);
+                            let mut message = match notation::beyond(r) {
                                 Some(b) if r.outcome == Outcome::Fail => {
                                     format!("{}: {b}", notation::display_name(&r.name))
                                 }
                                 _ => format!("{}: {}", notation::display_name(&r.name), r.detail),
-                            });
+                            };
+                            if r.outcome == Outcome::Indeterminate {
+                                message =
+                                    format!("INDETERMINATE (within the guard band): {message}");
+                            }
+                            if !decision.is_empty() {
+                                message = format!("{message} [{decision}]");
+                            }
+                            let message = xml_chars(&message);
                             let text = xml_chars(&format!(
-                                "{}\nstep {}, measured {}, limit {}\n{}",
+                                "{}\nstep {}, measured {}, limit {}\n{}\n{}",
                                 notation::display_name(&r.name),
                                 r.step,
                                 notation::measured(r).unwrap_or_else(|| "nothing".into()),
                                 notation::limit_form(r),
+                                decision,
                                 r.detail
                             ));
                             el.write_inner_content(|w| {

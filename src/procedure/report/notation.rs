@@ -1,7 +1,8 @@
 //! The reports' one notation: arcseconds as ″, degrees as °, Greek symbols for the model's
 //! quantities, a true minus sign, limits rounded.
 
-use crate::procedure::requirements::{Comparison, Requirement};
+use crate::procedure::requirements::{Comparison, DecisionRule, Requirement};
+use crate::procedure::uncertainty::{Dof, Source};
 
 /// A requirement's name in the reports' notation ("pitch-shaft tilt |(κ, i)|").
 pub fn display_name(name: &str) -> String {
@@ -113,6 +114,95 @@ pub fn measured(r: &Requirement) -> Option<String> {
     })
 }
 
+/// Degrees of freedom for print: `16`, `∞` for a configured (known) σ.
+pub fn dof(d: Dof) -> String {
+    match d {
+        None => "∞".into(),
+        Some(n) if n.is_finite() => format!("{n:.0}"),
+        Some(_) => "∞".into(),
+    }
+}
+
+/// Where a standard uncertainty comes from, in words.
+pub fn source(s: Source) -> &'static str {
+    match s {
+        Source::Data => "data",
+        Source::ConfiguredReadingNoise => "configured reading noise",
+        Source::Combined => "combined (configured prior and data)",
+    }
+}
+
+/// A decision rule in words.
+pub fn rule(r: DecisionRule) -> &'static str {
+    match r {
+        DecisionRule::Simple => "simple acceptance",
+        DecisionRule::Guarded => "guarded acceptance",
+    }
+}
+
+/// A probability for print, as a percentage: `99.73 %`, `0.012 %`, `< 0.0001 %`, `0 %`.
+pub fn probability(p: f64) -> String {
+    if !p.is_finite() {
+        return "not finite".into();
+    }
+    let pc = 100.0 * p;
+    if p == 0.0 {
+        "0 %".into()
+    } else if pc < 1e-4 {
+        "< 0.0001 %".into()
+    } else if pc > 100.0 - 1e-4 && p < 1.0 {
+        "> 99.9999 %".into()
+    } else if pc < 0.1 {
+        format!("{} %", num(pc, 4))
+    } else {
+        format!("{} %", num(pc, 2))
+    }
+}
+
+/// The uncertainty, rule and risk of a decided requirement in one plain line, for the JUnit
+/// messages: "1σ 0.21″ (ν = 16, data); guarded acceptance: accept ≤ 29.5″, reject > 30.5″;
+/// P(within limit) 99.98 %; false accept 0.02 %".
+pub fn decision(r: &Requirement) -> String {
+    let mut parts = Vec::new();
+    if let (Some(u), Some(src)) = (r.sigma, r.uncertainty_source) {
+        parts.push(format!(
+            "1σ {} (ν = {}, {})",
+            value(u, &r.unit),
+            dof(r.dof),
+            source(src)
+        ));
+    }
+    if let Some(ru) = r.rule {
+        let mut s = rule(ru).to_string();
+        if let (DecisionRule::Guarded, Some(a), Some(j)) =
+            (ru, r.acceptance_limit, r.rejection_limit)
+        {
+            s.push_str(&format!(
+                ": accept ≤ {}, reject > {}",
+                value(a, &r.unit),
+                value(j, &r.unit)
+            ));
+        }
+        parts.push(s);
+    }
+    if let Some(a) = r.false_alarm_rate {
+        parts.push(format!(
+            "consistency check, false-alarm rate {}",
+            probability(a)
+        ));
+    }
+    if let Some(p) = r.p_conforming {
+        parts.push(format!("P(within limit) {}", probability(p)));
+    }
+    if let Some(p) = r.p_false_accept.filter(|_| r.p_false_reject == Some(0.0)) {
+        parts.push(format!("false accept {}", probability(p)));
+    }
+    if let Some(p) = r.p_false_reject.filter(|_| r.p_false_accept == Some(0.0)) {
+        parts.push(format!("false reject {}", probability(p)));
+    }
+    parts.join("; ")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -148,5 +238,11 @@ mod tests {
             "arcsec",
         );
         assert_eq!(beyond(&r).as_deref(), Some("45.30″ > 30″"));
+        assert_eq!(dof(None), "∞");
+        assert_eq!(dof(Some(16.0)), "16");
+        assert_eq!(probability(0.0), "0 %");
+        assert_eq!(probability(0.9973), "99.73 %");
+        assert_eq!(probability(0.000_123), "0.0123 %");
+        assert_eq!(probability(1e-9), "< 0.0001 %");
     }
 }
