@@ -1165,7 +1165,14 @@ mod tests {
         assert_eq!(
             schema["properties"]["outcome"]["enum"],
             json!([
-                "PASS", "FAIL", "ERROR", "ABORTED", "TIMEOUT", "SKIP", "NOT_RUN"
+                "PASS",
+                "FAIL",
+                "ERROR",
+                "ABORTED",
+                "TIMEOUT",
+                "SKIP",
+                "NOT_RUN",
+                "INDETERMINATE"
             ])
         );
         let schema = schema_of::<ProcedureEvent>();
