@@ -84,7 +84,7 @@ impl Stalled {
                 .expect("request");
             request.headers_mut().insert(
                 "Sec-WebSocket-Protocol",
-                "foxglove.websocket.v1".parse().expect("header"),
+                "foxglove.sdk.v1".parse().expect("header"),
             );
             // A small receive buffer: the client's socket is full after a few messages.
             let socket = tokio::net::TcpSocket::new_v4().expect("socket");

@@ -1,5 +1,6 @@
 //! The live view, checked with a client written against the Foxglove WebSocket protocol
-//! specification (`foxglove.websocket.v1`, ws-protocol `docs/spec.md`), not the SDK: a client
+//! specification (subprotocol `foxglove.sdk.v1`, formerly `foxglove.websocket.v1`; the client
+//! offers both, as Lichtblick does, and the SDK's server picks the new name), not the SDK: a client
 //! joining mid-run reads `serverInfo` and `advertise`, subscribes, and decodes the binary
 //! `messageData` frames (opcode 0x01, subscription id u32 LE, log time u64 LE, payload). Every
 //! channel of the recording is advertised with its JSON Schema, and a message logged after the
@@ -27,12 +28,12 @@ async fn connect(addr: SocketAddr) -> Ws {
     let mut request = format!("ws://{addr}").into_client_request().unwrap();
     request.headers_mut().insert(
         "Sec-WebSocket-Protocol",
-        "foxglove.websocket.v1".parse().unwrap(),
+        "foxglove.websocket.v1, foxglove.sdk.v1".parse().unwrap(),
     );
     let (ws, response) = tokio_tungstenite::connect_async(request).await.unwrap();
     assert_eq!(
         response.headers()["Sec-WebSocket-Protocol"],
-        "foxglove.websocket.v1"
+        "foxglove.sdk.v1"
     );
     ws
 }

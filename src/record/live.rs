@@ -1,6 +1,8 @@
 //! The live view: the recording's channels served while the run runs over the Foxglove
-//! WebSocket protocol (`foxglove.websocket.v1`), with Foxglove's own SDK (the `foxglove`
-//! crate), so that Foxglove (or Lichtblick) opened on `ws://ADDR` shows the run as it happens.
+//! WebSocket protocol, with Foxglove's own SDK (the `foxglove`
+//! crate; subprotocol `foxglove.sdk.v1`, the current name of `foxglove.websocket.v1`), so that
+//! Foxglove (or Lichtblick, which offers both names) opened on `ws://ADDR` shows the run as it
+//! happens.
 //!
 //! A [`LiveView`] given in [`RecorderOptions::live`](super::RecorderOptions::live) gets a
 //! channel for every channel of the recording, with the same topic, schema and JSON bytes; each

@@ -403,12 +403,18 @@ pub(crate) fn write_station(
     session: &Session,
     operator: &str,
 ) -> Result<(), BenchError> {
+    let instruments = session.instrument_records();
+    tracing::info!(
+        station = %cfg.station.name,
+        instruments = instruments.len(),
+        "connected and identified"
+    );
     recorder
         .metadata(&crate::record::metadata::Station {
             station_id: cfg.station.name.clone(),
             host: None,
             operator: Some(operator.to_string()),
-            instruments: session.instrument_records(),
+            instruments,
         })
         .map_err(|e| BenchError::Record(e.to_string()))
 }
