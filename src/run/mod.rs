@@ -141,7 +141,8 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
         .clone()
         .unwrap_or_else(|| cfg.station.operator.clone());
     write_run_metadata(&recorder, &cfg, config_path, config_bytes)?;
-    for w in crate::results::hook::bench_warnings(&cfg.results, &out_root, &cfg.station.name).await {
+    for w in crate::results::hook::bench_warnings(&cfg.results, &out_root, &cfg.station.name).await
+    {
         eprintln!("warning: {w}");
     }
 
