@@ -777,19 +777,7 @@ fn sweep_figures(
                 continue;
             }
             let s = Series::markers(format!("{} {pass}", comp[k]), pts);
-            readings.push(if on {
-                s.color(FWD[k]).marker(if k == 0 {
-                    Marker::Circle
-                } else {
-                    Marker::Triangle
-                })
-            } else {
-                s.color(BWD[k]).marker(if k == 0 {
-                    Marker::Square
-                } else {
-                    Marker::Diamond
-                })
-            });
+            readings.push(pass_style(s, k, on));
         }
         if lo.is_finite() {
             let model: Vec<(f64, f64)> = (0..=200)
@@ -828,7 +816,7 @@ fn sweep_figures(
         ..Default::default()
     };
     let mut res = Vec::new();
-    for k in 0..2 {
+    for (k, name) in comp.iter().enumerate() {
         for (pass, on) in [("forward", true), ("backward", false)] {
             let pts: Vec<(f64, f64)> = (0..n)
                 .filter(|&j| fwd(j) == on)
@@ -837,20 +825,8 @@ fn sweep_figures(
             if pts.is_empty() {
                 continue;
             }
-            let s = Series::markers(format!("{} residual, {pass}", comp[k]), pts);
-            res.push(if on {
-                s.color(FWD[k]).marker(if k == 0 {
-                    Marker::Circle
-                } else {
-                    Marker::Triangle
-                })
-            } else {
-                s.color(BWD[k]).marker(if k == 0 {
-                    Marker::Square
-                } else {
-                    Marker::Diamond
-                })
-            });
+            let s = Series::markers(format!("{name} residual, {pass}"), pts);
+            res.push(pass_style(s, k, on));
         }
     }
     let s3 = 3.0 * r.fit.sigma_reading_as;
@@ -1025,5 +1001,16 @@ fn signoff(h: &RunHeader) -> Markup {
                 }
             }
         }
+    }
+}
+
+/// The colour and marker of component `k` of a sweep's forward (`on`) or backward pass: the
+/// readings and the residual plots tell the passes apart the same way.
+fn pass_style(s: Series, k: usize, forward: bool) -> Series {
+    match (forward, k == 0) {
+        (true, true) => s.color(FWD[k]).marker(Marker::Circle),
+        (true, false) => s.color(FWD[k]).marker(Marker::Triangle),
+        (false, true) => s.color(BWD[k]).marker(Marker::Square),
+        (false, false) => s.color(BWD[k]).marker(Marker::Diamond),
     }
 }
