@@ -59,10 +59,12 @@ pub enum Comparison {
 
 /// What kind of requirement: a measured quantity against a tolerance, or a statistical
 /// consistency check of the data against the model.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Kind {
     /// A measured quantity with its uncertainty against a limit, decided by a decision rule.
+    /// Reports written before the kind was recorded decided every requirement this way.
+    #[default]
     Measured,
     /// A consistency check: the value is the normal-equivalent "sigmas" of the check's p-value
     /// and the limit the sigmas of its stated false-alarm rate.
@@ -95,7 +97,9 @@ pub struct Requirement {
     pub name: String,
     /// The procedure step that measures it.
     pub step: String,
-    /// Measured quantity or consistency check.
+    /// Measured quantity or consistency check (absent from reports written before it was
+    /// recorded, which `results import` still reads: then `measured`).
+    #[serde(default)]
     pub kind: Kind,
     /// The measured value (None when not measured).
     pub measured: Option<f64>,
