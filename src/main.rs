@@ -127,43 +127,56 @@ async fn calibration_run(
         step_lines: !quiet && !tty,
         live,
     };
+    use shaftcal::run::progress::say;
     if let Some(addr) = live {
-        eprintln!("live view: ws://{addr} (Foxglove: Open connection, Foxglove WebSocket)");
+        say(format_args!(
+            "live view: ws://{addr} (Foxglove: Open connection, Foxglove WebSocket)"
+        ));
     }
-    eprintln!(
+    say(format_args!(
         "shaftcal {}: calibration run of {}",
         env!("CARGO_PKG_VERSION"),
         config.display()
-    );
+    ));
     let summary = match shaftcal::run::run(&config, opts).await {
         Ok(s) => s,
         Err(e) => {
-            eprintln!("error: {e}");
-            eprintln!("VERDICT: ERROR (nothing was measured)");
+            say(format_args!("error: {e}"));
+            say("VERDICT: ERROR (nothing was measured)");
             return Ok(ExitCode::from(Outcome::Error.exit_code()));
         }
     };
-    println!();
+    // The verdict is the exit code whether or not anyone still reads standard output (a closed
+    // pipe or terminal must not turn a finished run into a panic).
+    let _ = print_summary(&summary);
+    Ok(ExitCode::from(summary.verdict.exit_code()))
+}
+
+fn print_summary(summary: &shaftcal::run::RunSummary) -> std::io::Result<()> {
+    use std::io::Write as _;
+    let mut o = std::io::stdout().lock();
+    writeln!(o)?;
     for r in &summary.evaluation.requirements {
-        println!("  {:<8} {:<34} {}", r.outcome.as_str(), r.id, r.detail);
+        writeln!(o, "  {:<8} {:<34} {}", r.outcome.as_str(), r.id, r.detail)?;
     }
     if let Some(why) = &summary.stop_reason {
-        println!("\n  stopped: {why}");
+        writeln!(o, "\n  stopped: {why}")?;
     }
     let wall = summary.wall.as_secs_f64();
     let motion = summary.motion.as_secs_f64();
     let measuring = summary.measuring.as_secs_f64();
     let rest = wall - motion - measuring;
-    println!(
+    writeln!(
+        o,
         "\n  wall time {wall:.1} s: moves (commanded to settled) {motion:.1} s, theodolite measurements {measuring:.1} s, everything else {rest:.1} s ({:.0}%)",
         100.0 * rest / wall.max(1e-9)
-    );
-    println!("  run folder: {}", summary.dir.display());
+    )?;
+    writeln!(o, "  run folder: {}", summary.dir.display())?;
     for f in &summary.files {
-        println!("    {}", f.display());
+        writeln!(o, "    {}", f.display())?;
     }
-    println!("\nVERDICT: {}", summary.verdict.as_str());
-    Ok(ExitCode::from(summary.verdict.exit_code()))
+    writeln!(o, "\nVERDICT: {}", summary.verdict.as_str())?;
+    o.flush()
 }
 
 async fn sim_serve(config: std::path::PathBuf) -> anyhow::Result<ExitCode> {

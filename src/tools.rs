@@ -255,6 +255,8 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
 /// `shaftcal sweep`: see [`crate::run::ad_hoc_sweep`].
 pub async fn sweep(args: crate::cli::SweepArgs) -> anyhow::Result<ExitCode> {
     let report = crate::run::ad_hoc_sweep(&args).await?;
-    print!("{}", report.text);
+    // The outcome is the exit code even if nobody reads standard output any more.
+    use std::io::Write as _;
+    let _ = write!(std::io::stdout().lock(), "{}", report.text);
     Ok(ExitCode::from(report.outcome.exit_code()))
 }

@@ -49,6 +49,17 @@ fn run_folder(stdout: &str) -> PathBuf {
         .unwrap_or_default()
 }
 
+/// The one run folder (it holds `report.json`) under `root`.
+fn the_only_run_folder(root: &Path) -> PathBuf {
+    let dirs: Vec<PathBuf> = std::fs::read_dir(root)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.join("report.json").is_file())
+        .collect();
+    assert_eq!(dirs.len(), 1, "{dirs:?}");
+    dirs.into_iter().next().unwrap()
+}
+
 fn report(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
 }
@@ -88,6 +99,10 @@ fn default_unit_passes_and_its_log_reanalyses_identically() {
     let (code, out, dir) = run(&cfg, tmp.path());
     assert_eq!(code, 0, "{out}");
     assert!(out.contains("VERDICT: PASS"), "{out}");
+    assert!(
+        out.contains("results: run SIM-0001-"),
+        "stored in the results: {out}"
+    );
     let r = report(&dir);
     assert_eq!(r["verdict"], "PASS");
     assert!(r["measurements"].as_array().unwrap().len() > 200);
@@ -134,6 +149,12 @@ fn default_unit_passes_and_its_log_reanalyses_identically() {
 /// Start a run, wait for the INS azimuth sweep, send `signals` (one after the other, 30 ms
 /// apart) and check that it ends ABORTED with every axis parked and disabled.
 fn signalled_during_a_sweep(signals: &[&str]) {
+    signalled(signals, false);
+}
+
+/// As [`signalled_during_a_sweep`]; with `console_gone` nobody reads the run's standard output
+/// and error any more when the signal arrives (a terminal closed: what SIGHUP means).
+fn signalled(signals: &[&str], console_gone: bool) {
     let tmp = tempfile::tempdir().unwrap();
     let cfg = tmp.path().join("default.toml");
     std::fs::write(&cfg, default_config()).unwrap();
@@ -150,9 +171,9 @@ fn signalled_during_a_sweep(signals: &[&str]) {
         .spawn()
         .unwrap();
     // Wait for the INS azimuth sweep to start (the plain step lines on standard error).
-    let stderr = BufReader::new(child.stderr.take().unwrap());
+    let mut stderr = BufReader::new(child.stderr.take().unwrap());
     let mut seen = Vec::new();
-    for line in stderr.lines() {
+    for line in (&mut stderr).lines() {
         let line = line.unwrap();
         seen.push(line.clone());
         if line.starts_with("step: 6 INS azimuth shaft") {
@@ -160,6 +181,17 @@ fn signalled_during_a_sweep(signals: &[&str]) {
         }
     }
     assert!(seen.last().unwrap().starts_with("step: 6"), "{seen:?}");
+    // Keep reading standard error so the child never blocks on a full pipe, and so a failure
+    // shows what it said; or close it, and standard output with it.
+    let rest = if console_gone {
+        drop(stderr);
+        drop(child.stdout.take());
+        None
+    } else {
+        Some(std::thread::spawn(move || {
+            stderr.lines().map_while(Result::ok).collect::<Vec<_>>()
+        }))
+    };
     for (k, sig) in signals.iter().enumerate() {
         if k > 0 {
             std::thread::sleep(std::time::Duration::from_millis(30));
@@ -172,9 +204,17 @@ fn signalled_during_a_sweep(signals: &[&str]) {
     }
     let out = child.wait_with_output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert_eq!(out.status.code(), Some(3), "{stdout}");
-    assert!(stdout.contains("VERDICT: ABORTED"), "{stdout}");
-    let dir = run_folder(&stdout);
+    if let Some(rest) = rest {
+        seen.extend(rest.join().unwrap());
+    }
+    let stderr = seen.join("\n");
+    assert_eq!(out.status.code(), Some(3), "{stdout}\n{stderr}");
+    let dir = if console_gone {
+        the_only_run_folder(tmp.path())
+    } else {
+        assert!(stdout.contains("VERDICT: ABORTED"), "{stdout}");
+        run_folder(&stdout)
+    };
     assert_eq!(report(&dir)["verdict"], "ABORTED");
     assert_log_healthy_with_measurements(&dir);
     let ev = events(&dir);
@@ -193,6 +233,11 @@ fn ctrl_c_during_a_sweep_ends_aborted_with_the_axes_parked() {
 #[test]
 fn a_second_ctrl_c_during_the_teardown_does_not_skip_the_disable() {
     signalled_during_a_sweep(&["INT", "INT", "INT"]);
+}
+
+#[test]
+fn a_hang_up_with_the_console_gone_still_parks_disables_and_reports() {
+    signalled(&["HUP"], true);
 }
 
 #[test]

@@ -185,7 +185,26 @@ struct DriveDoc {
     axis: String,
     node_id: serde_json::Value,
     device_name: String,
-    identity: String,
+    identity: IdentityDoc,
+}
+
+/// A drive's CANopen identity (object 0x1018) as report.json holds it: its fields; reports
+/// written before the fields were recorded hold one line of text instead.
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum IdentityDoc {
+    Fields { serial: u32 },
+    Text(String),
+}
+
+impl IdentityDoc {
+    /// The drive's serial number as the results store it.
+    fn serial(&self) -> String {
+        match self {
+            IdentityDoc::Fields { serial } => serial.to_string(),
+            IdentityDoc::Text(t) => t.clone(),
+        }
+    }
 }
 
 #[derive(Deserialize)]
@@ -409,7 +428,7 @@ impl RunRecord {
                 kind: "drive".into(),
                 name: d.axis.clone(),
                 model: d.device_name.clone(),
-                serial: d.identity.clone(),
+                serial: d.identity.serial(),
                 firmware: None,
                 port: Some(format!("CANopen node {}", serial_text(&d.node_id))),
             });
@@ -545,5 +564,21 @@ mod tests {
         for c in [Comparison::AbsAtMost, Comparison::AtMost] {
             assert_eq!(comparison_of(comparison_str(c)), Some(c));
         }
+    }
+
+    #[test]
+    fn a_drive_identity_reads_from_its_fields_and_from_the_older_text() {
+        let fields: DriveDoc = serde_json::from_value(serde_json::json!({
+            "axis": "star_pitch", "node_id": 3, "device_name": "D",
+            "identity": {"vendor_id": 1447, "product_code": 7, "revision": 1, "serial": 42}
+        }))
+        .unwrap();
+        assert_eq!(fields.identity.serial(), "42");
+        let text: DriveDoc = serde_json::from_value(serde_json::json!({
+            "axis": "StarPitch", "node_id": 3, "device_name": "D",
+            "identity": "serial 42"
+        }))
+        .unwrap();
+        assert_eq!(text.identity.serial(), "serial 42");
     }
 }

@@ -143,7 +143,7 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
     write_run_metadata(&recorder, &cfg, config_path, config_bytes)?;
     for w in crate::results::hook::bench_warnings(&cfg.results, &out_root, &cfg.station.name).await
     {
-        eprintln!("warning: {w}");
+        progress::say(format_args!("warning: {w}"));
     }
 
     // The fallible body, then the teardown, whatever the body did.
@@ -259,7 +259,7 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
         }
     }
     let stored = crate::results::hook::after_run(&cfg.results, &out_root, &dir).await;
-    stored.notes.iter().for_each(|n| eprintln!("{n}"));
+    stored.notes.iter().for_each(progress::say);
     files.extend(stored.files);
     Ok(RunSummary {
         dir,

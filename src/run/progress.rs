@@ -9,14 +9,24 @@ use futures::future::BoxFuture;
 use crate::procedure::acquire::Progress;
 use crate::procedure::bench::BenchError;
 
+/// One line to the operator on standard error. A console that went away (the terminal closed,
+/// SIGHUP, a reader that stopped reading) must not end the run before its teardown: the line is
+/// dropped, the run goes on, and its log keeps everything.
+pub fn say(line: impl std::fmt::Display) {
+    use std::io::Write as _;
+    let _ = writeln!(std::io::stderr().lock(), "{line}");
+}
+
 /// Ask the person at the bench on the console; Enter continues, `a` or end of input aborts. The
 /// answer is read on a blocking thread, so the run can cancel the question (a lost drive) at once.
 pub fn console_prompt(msg: String) -> BoxFuture<'static, Result<(), BenchError>> {
     async move {
         tokio::task::spawn_blocking(move || {
             use std::io::{BufRead, Write};
-            eprintln!("\n>>> {msg}");
-            eprint!("    [Enter] continue, [a] abort: ");
+            let _ = write!(
+                std::io::stderr().lock(),
+                "\n>>> {msg}\n    [Enter] continue, [a] abort: "
+            );
             let _ = std::io::stderr().flush();
             let mut line = String::new();
             match std::io::stdin().lock().read_line(&mut line) {
@@ -66,10 +76,11 @@ impl ProgressUi {
         let Some((mp, total, step)) = &self.bars else {
             if self.lines {
                 match p {
-                    Progress::StepStart { step, positions } => {
-                        eprintln!("step: {} ({positions} sightings)", step.title())
-                    }
-                    Progress::Note(n) => eprintln!("  {n}"),
+                    Progress::StepStart { step, positions } => say(format_args!(
+                        "step: {} ({positions} sightings)",
+                        step.title()
+                    )),
+                    Progress::Note(n) => say(format_args!("  {n}")),
                     _ => {}
                 }
             }
