@@ -154,18 +154,11 @@ fn check_recording(path: &Path) -> (BTreeMap<String, usize>, BTreeMap<String, Va
             if let Err(e) = jsonschema::meta::validate(&value) {
                 panic!("{topic}: {} is not a valid JSON Schema: {e}", schema.name);
             }
-            match datatypes(&value, &schema.name) {
-                // KNOWN DEFECT, not yet fixed: `Target::Mutual(StationId)` (externally tagged)
-                // makes `target` a string or an object, which no single viewer type can carry.
-                // This arm fails as soon as the schema changes, fixed or otherwise.
-                Err(e)
-                    if topic == "/procedure/measurement"
-                        && e == "Unsupported type for .target: oneOf alternatives must have number values" => {}
-                Ok(_) => {}
-                Err(e) => panic!(
+            if let Err(e) = datatypes(&value, &schema.name) {
+                panic!(
                     "{topic}: the Foxglove viewers reject {}: {e}\n{value:#}",
                     schema.name
-                ),
+                );
             }
             schemas.insert(topic.clone(), value.clone());
             jsonschema::validator_for(&value).unwrap()

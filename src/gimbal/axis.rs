@@ -129,12 +129,21 @@ pub enum LimitSource {
     Drive,
 }
 
+impl std::fmt::Display for LimitSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            LimitSource::Config => "configured",
+            LimitSource::Drive => "drive's own (0x607D)",
+        })
+    }
+}
+
 /// Axis failures.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum AxisError {
     /// Refused before anything was sent.
-    #[error("{axis}: target {target_deg}° outside the {limit:?} limits {min_deg}..{max_deg}°")]
+    #[error("{axis}: target {target_deg}° outside the {limit} limits {min_deg}..{max_deg}°")]
     OutOfLimits {
         /// Axis.
         axis: String,

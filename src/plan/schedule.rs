@@ -62,7 +62,7 @@ fn line_of_sight(station: crate::procedure::bench::StationId, target: Target) ->
             format!("{}-{}", a.key(), b.key())
         }
         Target::LiquidHorizon => format!("{} liquid horizon", station.key()),
-        t => format!("{t:?}"),
+        t => t.key().into_owned(),
     }
 }
 

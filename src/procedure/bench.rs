@@ -72,9 +72,9 @@ impl StationId {
     }
 }
 
-/// What a station sights.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
-#[serde(rename_all = "snake_case")]
+/// What a station sights. Recorded as one string, its [`Target::key`] (`p_plus_x`,
+/// `mutual_s2`), so that every consumer of the log sees one type for it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Target {
     /// The fore-aft reference target F.
     TargetF,
@@ -99,6 +99,47 @@ pub enum Target {
 }
 
 impl Target {
+    /// The targets that are not a station.
+    pub const FIXED: [Target; 9] = [
+        Target::TargetF,
+        Target::PPlusX,
+        Target::C2PlusX,
+        Target::C2PlusY,
+        Target::C1PlusX,
+        Target::C1PlusY,
+        Target::PTop,
+        Target::MTop,
+        Target::LiquidHorizon,
+    ];
+
+    /// Every target: the fixed ones, then a mutual sighting of each station.
+    pub fn all() -> impl Iterator<Item = Target> {
+        Self::FIXED
+            .into_iter()
+            .chain(StationId::ALL.into_iter().map(Target::Mutual))
+    }
+
+    /// The name in records: snake case, `mutual_` and the station for a mutual sighting.
+    pub fn key(self) -> std::borrow::Cow<'static, str> {
+        match self {
+            Target::TargetF => "target_f".into(),
+            Target::PPlusX => "p_plus_x".into(),
+            Target::C2PlusX => "c2_plus_x".into(),
+            Target::C2PlusY => "c2_plus_y".into(),
+            Target::C1PlusX => "c1_plus_x".into(),
+            Target::C1PlusY => "c1_plus_y".into(),
+            Target::PTop => "p_top".into(),
+            Target::MTop => "m_top".into(),
+            Target::LiquidHorizon => "liquid_horizon".into(),
+            Target::Mutual(s) => format!("mutual_{}", s.key().to_ascii_lowercase()).into(),
+        }
+    }
+
+    /// The target named `key` (see [`Target::key`]).
+    pub fn from_key(key: &str) -> Option<Target> {
+        Target::all().find(|t| t.key() == key)
+    }
+
     /// A human-readable name for prompts and records.
     pub fn describe(self) -> String {
         match self {
@@ -113,6 +154,58 @@ impl Target {
             Target::LiquidHorizon => "the liquid horizon through the pentaprism".into(),
             Target::Mutual(s) => format!("the objective of the theodolite at {}", s.key()),
         }
+    }
+}
+
+impl std::fmt::Display for Target {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.key())
+    }
+}
+
+impl Serialize for Target {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&self.key())
+    }
+}
+
+impl<'de> Deserialize<'de> for Target {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        /// The key, or the form logs written before it held for a mutual sighting
+        /// (`{"mutual": "S2"}`), so that older logs and reports still read.
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Form {
+            Key(String),
+            Mutual { mutual: StationId },
+        }
+        match Form::deserialize(d)? {
+            Form::Mutual { mutual } => Ok(Target::Mutual(mutual)),
+            Form::Key(k) => Target::from_key(&k).ok_or_else(|| {
+                serde::de::Error::custom(format!(
+                    "unknown target `{k}`: expected one of {}",
+                    Target::all()
+                        .map(|t| t.key())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ))
+            }),
+        }
+    }
+}
+
+impl schemars::JsonSchema for Target {
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        "Target".into()
+    }
+
+    fn json_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
+        let keys: Vec<_> = Target::all().map(|t| t.key().into_owned()).collect();
+        schemars::json_schema!({
+            "description": "What the station sights (mutual_<station>: the other theodolite's objective).",
+            "type": "string",
+            "enum": keys,
+        })
     }
 }
 
@@ -217,4 +310,35 @@ pub trait Bench {
 
     /// A step boundary: flush the log; a chance for the bench to report an error it saw.
     fn step_boundary(&mut self, step: &str) -> impl Future<Output = Result<(), BenchError>>;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_target_is_one_string_that_reads_back() {
+        let mut seen = std::collections::HashSet::new();
+        for t in Target::all() {
+            let v = serde_json::to_value(t).unwrap();
+            assert!(v.is_string(), "{v}");
+            assert!(seen.insert(v.clone()), "{v} twice");
+            assert_eq!(serde_json::from_value::<Target>(v).unwrap(), t);
+        }
+        assert_eq!(
+            serde_json::to_value(Target::Mutual(StationId::S5r)).unwrap(),
+            "mutual_s5r"
+        );
+    }
+
+    #[test]
+    fn the_older_mutual_form_still_reads_and_unknown_names_are_refused() {
+        let old = serde_json::json!({"mutual": "S2"});
+        assert_eq!(
+            serde_json::from_value::<Target>(old).unwrap(),
+            Target::Mutual(StationId::S2)
+        );
+        let e = serde_json::from_value::<Target>(serde_json::json!("p_plus_z")).unwrap_err();
+        assert!(e.to_string().contains("unknown target `p_plus_z`"), "{e}");
+    }
 }
