@@ -449,3 +449,32 @@ fn estimates_are_recovered_within_their_sigmas_over_seeds() {
         "RMS of the normalised errors {rms}: {z:?}"
     );
 }
+
+/// Bench health at the start of a run: a theodolite whose collimation in the last stored run has
+/// moved beyond the tolerance from its certified value is named before anything moves.
+#[test]
+fn a_theodolite_moved_from_its_certificate_is_warned_at_the_start_of_the_next_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("default.toml");
+    // The simulated T1 (serial 362514) has a collimation error of a few arcseconds; its
+    // "certificate" says 60" more.
+    let certified = "\n[results.reference.362514]\ncollimation_as = 60.0\nindex_as = 0.0\n";
+    std::fs::write(&cfg, format!("{}{certified}", default_config())).unwrap();
+    let (code, first, _) = run(&cfg, tmp.path());
+    assert_eq!(code, 0, "{first}");
+    assert!(
+        !first.contains("warning: theodolite"),
+        "nothing stored yet: {first}"
+    );
+    let (code, second, _) = run(&cfg, tmp.path());
+    assert_eq!(code, 0, "a warning does not stop the run: {second}");
+    let warning = second
+        .lines()
+        .find(|l| l.starts_with("warning: theodolite 362514 (TM30): collimation"))
+        .unwrap_or_else(|| panic!("no bench-health warning: {second}"));
+    assert!(
+        warning.contains("beyond the 5\" tolerance: service or re-calibrate"),
+        "{warning}"
+    );
+    assert!(!second.contains("warning: theodolite 362515"), "{second}");
+}
