@@ -404,7 +404,7 @@ impl RunRecord {
                 firmware: t
                     .firmware
                     .as_ref()
-                    .map(|f| format!("{}.{}.{}", f.version, f.release, f.subversion)),
+                    .map(|f| format!("{}.{}.{}", f.release, f.version, f.subversion)),
                 port: h.instruments.ports.get(name).cloned(),
             });
             if let Some(x) = instruments::estimate(&instruments::pairs_of(&doc.measurements, name))

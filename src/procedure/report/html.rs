@@ -29,6 +29,10 @@ table { border-collapse: collapse; margin: 0.6em 0 1em; width: 100%; font-size: 
 td, th { border: 1px solid #d0d7de; padding: 4px 8px; text-align: left; vertical-align: top; }
 th { background: #f3f4f6; }
 td.num { text-align: right; white-space: nowrap; font-variant-numeric: tabular-nums; }
+td.num .note { white-space: normal; display: block; }
+table.requirements td:first-child { min-width: 13em; }
+table.requirements td:nth-child(3) { min-width: 8em; max-width: 13em; }
+table.requirements td:nth-child(7) { min-width: 8.5em; }
 table.kv th { width: 28%; }
 .mono { font-family: "DejaVu Sans Mono", Menlo, Consolas, monospace; font-size: 0.9em; word-break: break-all; }
 .verdict { font-size: 2.2em; font-weight: bold; color: white; padding: 0.25em 0.8em;
@@ -246,7 +250,7 @@ fn requirements_table(cfg: &BenchConfig, e: &Evaluation, cov: &[SweepCoverage]) 
                         td class="num" {
                             (notation::measured(r).unwrap_or_else(|| "not measured".into()))
                             @if let (Some(_), Some(src)) = (r.sigma, r.uncertainty_source) {
-                                br; span class="note" { "ν = " (notation::dof(r.dof)) ", " (notation::source(src)) }
+                                span class="note" { "ν = " (notation::dof(r.dof)) ", " (notation::source(src)) }
                             }
                         }
                         td class="num" { (notation::limit_form(r)) }
@@ -580,7 +584,7 @@ fn estimates_table(e: &Evaluation, cov: &[SweepCoverage]) -> Markup {
     }
 }
 
-/// A JSON value in display form: strings bare, numbers rounded, versions as `2.4.0`, nested
+/// A JSON value in display form: strings bare, numbers rounded, versions as release.version.subversion (`4.2.0`), nested
 /// objects as `key: value` pairs (never Rust `Debug` text of ours).
 fn json_text(v: &serde_json::Value) -> String {
     use serde_json::Value;
@@ -598,13 +602,15 @@ fn json_text(v: &serde_json::Value) -> String {
         Value::Array(a) => a.iter().map(json_text).collect::<Vec<_>>().join(" … "),
         Value::Object(o) => {
             let part = |k: &str| o.get(k).and_then(Value::as_i64);
+            // A GeoCOM version triple reads release.version.subversion (as the instruments
+            // print it: GeoCOM 1.50.0).
             match (
-                part("version"),
                 part("release"),
+                part("version"),
                 part("subversion"),
                 o.len(),
             ) {
-                (Some(v), Some(r), Some(s), 3) => format!("{v}.{r}.{s}"),
+                (Some(r), Some(v), Some(s), 3) => format!("{r}.{v}.{s}"),
                 _ => o
                     .iter()
                     .map(|(k, v)| format!("{}: {}", k.replace('_', " "), json_text(v)))
@@ -1012,5 +1018,20 @@ fn pass_style(s: Series, k: usize, forward: bool) -> Series {
         (true, false) => s.color(FWD[k]).marker(Marker::Triangle),
         (false, true) => s.color(BWD[k]).marker(Marker::Square),
         (false, false) => s.color(BWD[k]).marker(Marker::Diamond),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn json_values_read_in_their_display_form() {
+        let geocom = serde_json::json!({"release": 1, "version": 50, "subversion": 0});
+        assert_eq!(json_text(&geocom), "1.50.0");
+        let identity = serde_json::json!({"vendor_id": 1447, "serial": 42});
+        assert_eq!(json_text(&identity), "serial: 42; vendor id: 1447");
+        assert_eq!(json_text(&serde_json::json!([-86.0, 86.0])), "−86 … 86");
+        assert_eq!(json_text(&serde_json::Value::Null), "—");
     }
 }

@@ -140,17 +140,17 @@ pub fn rule(r: DecisionRule) -> &'static str {
     }
 }
 
-/// A probability for print, as a percentage: `99.73 %`, `0.012 %`, `< 0.0001 %`, `0 %`.
+/// A probability for print, as a percentage: `99.73 %`, `0.012 %`, `< 0.0001 %`. The
+/// probabilities printed come from a distribution's tail, so a tail that rounds to nothing (or
+/// underflows to exactly 0 or 1) is printed as the bound it is below, never as a certainty.
 pub fn probability(p: f64) -> String {
     if !p.is_finite() {
         return "not finite".into();
     }
     let pc = 100.0 * p;
-    if p == 0.0 {
-        "0 %".into()
-    } else if pc < 1e-4 {
+    if pc < 1e-4 {
         "< 0.0001 %".into()
-    } else if pc > 100.0 - 1e-4 && p < 1.0 {
+    } else if pc > 100.0 - 1e-4 {
         "> 99.9999 %".into()
     } else if pc < 0.1 {
         format!("{} %", num(pc, 4))
@@ -240,7 +240,8 @@ mod tests {
         assert_eq!(beyond(&r).as_deref(), Some("45.30″ > 30″"));
         assert_eq!(dof(None), "∞");
         assert_eq!(dof(Some(16.0)), "16");
-        assert_eq!(probability(0.0), "0 %");
+        assert_eq!(probability(0.0), "< 0.0001 %");
+        assert_eq!(probability(1.0), "> 99.9999 %");
         assert_eq!(probability(0.9973), "99.73 %");
         assert_eq!(probability(0.000_123), "0.0123 %");
         assert_eq!(probability(1e-9), "< 0.0001 %");
