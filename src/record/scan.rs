@@ -145,6 +145,8 @@ enum ParseFailure {
     Mcap(mcap::McapError),
     /// The mcap crate panicked on them (e.g. a capacity overflow on a damaged length).
     Panicked,
+    /// A length-prefixed field declares more bytes than its record holds.
+    LengthPastRecord,
 }
 
 impl std::fmt::Display for ParseFailure {
@@ -152,20 +154,96 @@ impl std::fmt::Display for ParseFailure {
         match self {
             Self::Mcap(e) => e.fmt(f),
             Self::Panicked => f.write_str("damaged beyond parsing"),
+            Self::LengthPastRecord => {
+                f.write_str("a length field declares more bytes than the record holds")
+            }
         }
     }
 }
 
-/// Runs a parse of untrusted bytes, turning a panic inside the mcap crate into an error.
-fn guarded<T>(f: impl FnOnce() -> Result<T, mcap::McapError>) -> Result<T, ParseFailure> {
-    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)) {
-        Ok(result) => result.map_err(ParseFailure::Mcap),
-        Err(_) => Err(ParseFailure::Panicked),
+impl From<mcap::McapError> for ParseFailure {
+    fn from(e: mcap::McapError) -> Self {
+        Self::Mcap(e)
     }
 }
 
+/// Runs a parse of untrusted bytes, turning a panic inside the mcap crate into an error.
+fn guarded<T>(f: impl FnOnce() -> Result<T, ParseFailure>) -> Result<T, ParseFailure> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or(Err(ParseFailure::Panicked))
+}
+
 fn parse(opcode: u8, body: &[u8]) -> Result<Record<'_>, ParseFailure> {
-    guarded(|| mcap::parse_record(opcode, body))
+    if !lengths_fit(opcode, body) {
+        return Err(ParseFailure::LengthPastRecord);
+    }
+    guarded(|| Ok(mcap::parse_record(opcode, body)?))
+}
+
+/// One field of a record's layout (MCAP specification, "Records").
+#[derive(Clone, Copy)]
+enum Field {
+    /// So many bytes of fixed-size fields.
+    Fixed(usize),
+    /// A string: u32 length, bytes.
+    Str,
+    /// A map of strings to strings: u32 byte length, then (string, string) pairs.
+    StrMap,
+    /// A map or array of fixed-size entries, or bytes: u32 byte length, bytes.
+    Bytes32,
+    /// Bytes with a u64 length.
+    Bytes64,
+}
+
+/// Whether every length-prefixed field of the record `body` lies within it. The mcap crate
+/// reserves a string's declared length before reading it, so a flipped length byte in a damaged
+/// file would otherwise make it allocate gigabytes (a fuzzing find,
+/// tests/data/fuzz-regressions/mcap_recover/). Records of other opcodes are not checked.
+fn lengths_fit(opcode: u8, body: &[u8]) -> bool {
+    use Field::*;
+    let layout: &[Field] = match opcode {
+        op::HEADER => &[Str, Str],
+        op::SCHEMA => &[Fixed(2), Str, Str, Bytes32],
+        op::CHANNEL => &[Fixed(4), Str, Str, StrMap],
+        op::CHUNK => &[Fixed(28), Str, Bytes64],
+        op::MESSAGE_INDEX => &[Fixed(2), Bytes32],
+        op::CHUNK_INDEX => &[Fixed(32), Bytes32, Fixed(8), Str, Fixed(16)],
+        op::ATTACHMENT => &[Fixed(16), Str, Str, Bytes64, Fixed(4)],
+        op::ATTACHMENT_INDEX => &[Fixed(40), Str, Str],
+        op::STATISTICS => &[Fixed(42), Bytes32],
+        op::METADATA => &[Str, StrMap],
+        op::METADATA_INDEX => &[Fixed(16), Str],
+        _ => return true,
+    };
+    let mut rest = body;
+    layout.iter().all(|&f| match take(rest, f) {
+        Some(r) => {
+            rest = r;
+            true
+        }
+        None => false,
+    })
+}
+
+/// `buf` after one `field`, if the field fits in it.
+fn take(buf: &[u8], field: Field) -> Option<&[u8]> {
+    let prefixed = |width: usize| -> Option<(&[u8], &[u8])> {
+        let (len, rest) = buf.split_at_checked(width)?;
+        let mut n = [0u8; 8];
+        n[..width].copy_from_slice(len);
+        rest.split_at_checked(usize::try_from(u64::from_le_bytes(n)).ok()?)
+    };
+    match field {
+        Field::Fixed(n) => buf.get(n..),
+        Field::Str | Field::Bytes32 => prefixed(4).map(|(_, rest)| rest),
+        Field::Bytes64 => prefixed(8).map(|(_, rest)| rest),
+        Field::StrMap => {
+            let (mut map, rest) = prefixed(4)?;
+            while !map.is_empty() {
+                map = take(take(map, Field::Str)?, Field::Str)?;
+            }
+            Some(rest)
+        }
+    }
 }
 const RECORD_PREFIX: usize = 1 + 8;
 
@@ -694,11 +772,17 @@ pub(crate) fn scan(buf: &[u8], visitor: &mut impl Visitor) -> End {
 /// whatever size a flipped byte declares.
 fn scan_chunk(offset: u64, record: &[u8], visitor: &mut impl Visitor) -> bool {
     let length = record.len() as u64;
-    let header = match parse(op::CHUNK, &record[RECORD_PREFIX..]) {
+    let parsed = parse(op::CHUNK, &record[RECORD_PREFIX..]);
+    let header_fits = !matches!(parsed, Err(ParseFailure::LengthPastRecord));
+    let header = match parsed {
         Ok(Record::Chunk { header, .. }) => Some(header),
         Ok(_) | Err(_) => None,
     };
     let records = guarded(|| {
+        // The reader parses the chunk's header too, the same way.
+        if !header_fits {
+            return Err(ParseFailure::LengthPastRecord);
+        }
         let options = LinearReaderOptions::default()
             .with_skip_start_magic(true)
             .with_skip_end_magic(true)
@@ -716,7 +800,7 @@ fn scan_chunk(offset: u64, record: &[u8], visitor: &mut impl Visitor) -> bool {
                     rest = &rest[n..];
                 }
                 LinearReadEvent::Record { opcode, data } => {
-                    records.push(mcap::parse_record(opcode, data)?.into_owned());
+                    records.push(parse(opcode, data)?.into_owned());
                 }
             }
         }
@@ -753,5 +837,49 @@ fn scan_chunk(offset: u64, record: &[u8], visitor: &mut impl Visitor) -> bool {
             visitor.chunk(offset, length, header.as_ref(), false);
             false
         }
+    }
+}
+
+#[cfg(test)]
+mod length_tests {
+    use super::*;
+
+    fn string(s: &str) -> Vec<u8> {
+        let mut v = (s.len() as u32).to_le_bytes().to_vec();
+        v.extend_from_slice(s.as_bytes());
+        v
+    }
+
+    #[test]
+    fn a_length_beyond_the_record_is_refused_before_the_parser_sees_it() {
+        let mut header = string("profile");
+        header.extend(string("library"));
+        assert!(lengths_fit(op::HEADER, &header));
+        assert!(parse(op::HEADER, &header).is_ok());
+        // The second string declares 4 GB.
+        header[11..15].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert!(!lengths_fit(op::HEADER, &header));
+        assert!(matches!(
+            parse(op::HEADER, &header),
+            Err(ParseFailure::LengthPastRecord)
+        ));
+    }
+
+    #[test]
+    fn strings_inside_a_map_are_checked_against_the_map() {
+        let mut entries = string("key");
+        entries.extend(string("value"));
+        let mut metadata = string("name");
+        metadata.extend((entries.len() as u32).to_le_bytes());
+        metadata.extend(&entries);
+        assert!(lengths_fit(op::METADATA, &metadata));
+        assert!(parse(op::METADATA, &metadata).is_ok());
+        // The key's length runs one byte past the map, not past the record (one byte follows).
+        let key_len = 4 + 4 + 4;
+        metadata.push(0);
+        let past_map = entries.len() as u32 - 4 + 1;
+        assert_eq!(key_len + 4 + past_map as usize, metadata.len());
+        metadata[key_len..key_len + 4].copy_from_slice(&past_map.to_le_bytes());
+        assert!(!lengths_fit(op::METADATA, &metadata));
     }
 }
