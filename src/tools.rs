@@ -227,6 +227,11 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
         instruments: serde_json::Value::Null,
         log: crate::procedure::report::LogFile::of(run).ok(),
         stop_reason: stopped.map(|o| format!("the recorded run ended {}", o.as_str())),
+        plan: None,
+    };
+    let header = RunHeader {
+        plan: crate::run::plan_figures(&cfg, &e, &header.step_durations),
+        ..header
     };
     let files = write_reports(&dir, &header, &cfg, &e, &ms)?;
     for r in &e.requirements {

@@ -78,6 +78,7 @@ fn header(serial: &str, stop_reason: Option<String>) -> RunHeader {
             bytes: 1234,
         }),
         stop_reason,
+        plan: None,
     }
 }
 

@@ -108,6 +108,27 @@ fn default_unit_passes_and_its_log_reanalyses_identically() {
     assert!(r["measurements"].as_array().unwrap().len() > 200);
     let html = std::fs::read_to_string(dir.join("report.html")).unwrap();
     assert!(html.contains("<div class=\"verdict v-PASS\" id=\"verdict\">PASS</div>"));
+    // The plan's predictions next to what the run achieved: every step of the plan timed, every
+    // estimate's predicted 1σ beside the run's.
+    let plan = &r["header"]["plan"];
+    assert!(
+        plan["predicted_sequential_s"].as_f64().unwrap() > 3600.0,
+        "{plan}"
+    );
+    let steps = plan["steps"].as_array().unwrap();
+    assert!(steps.len() >= 9, "{plan}");
+    assert!(
+        steps.iter().all(|s| s["achieved_s"].as_f64().is_some()),
+        "{plan}"
+    );
+    for s in plan["sigma"].as_array().unwrap() {
+        let (p, a) = (
+            s["predicted_as"].as_f64().unwrap(),
+            s["achieved_as"].as_f64().unwrap(),
+        );
+        assert!(a / p > 0.5 && a / p < 2.0, "{s}");
+    }
+    assert!(html.contains("id=\"plan\""));
     assert!(
         html.matches("<svg").count() >= 10,
         "plots of every sweep, fit and residuals"

@@ -510,7 +510,10 @@ impl Master {
                 if now >= tick {
                     let late = now - tick;
                     if late >= HOST_STALL {
-                        tracing::warn!(?late, "host stall: this process was not scheduled");
+                        tracing::warn!(
+                            late_ms = late.as_secs_f64() * 1e3,
+                            "host stall: this process was not scheduled"
+                        );
                         d.event(MasterEvent::HostStall {
                             time: d.now(),
                             late,

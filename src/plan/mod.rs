@@ -10,7 +10,9 @@
 //! - [`schedule`]: which actions may overlap, and the makespan and its lower bound.
 //! - [`optimise`]: the search over the plan's knobs.
 //! - [`report`]: the summary `shaftcal plan` prints (text or JSON).
+//! - [`achieved`]: the predictions next to what a run achieved, for the run report.
 
+pub mod achieved;
 pub mod actions;
 pub mod optimise;
 pub mod report;

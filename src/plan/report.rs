@@ -345,15 +345,4 @@ impl PlanReport {
     }
 }
 
-/// Seconds as `1h02m03s`, `2m03s` or `3.4s`.
-pub fn hms(s: f64) -> String {
-    if !s.is_finite() {
-        return "-".into();
-    }
-    let r = s.round() as u64;
-    match r {
-        _ if s < 60.0 => format!("{s:.1}s"),
-        _ if r < 3600 => format!("{}m{:02}s", r / 60, r % 60),
-        _ => format!("{}h{:02}m{:02}s", r / 3600, (r % 3600) / 60, r % 60),
-    }
-}
+pub use crate::procedure::report::notation::hms;

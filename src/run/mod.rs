@@ -213,7 +213,9 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
         instruments: session.identities_json(),
         log: None,
         stop_reason: stop_reason.clone(),
+        plan: None,
     };
+    header.plan = plan_figures(&cfg, &evaluation, &header.step_durations);
     log_results(&recorder, &evaluation);
     let mut files =
         write_reports(&dir, &header, &cfg, &evaluation, &measurements).map_err(|source| {
@@ -480,4 +482,16 @@ pub(crate) fn new_run_folder(root: &Path, prefix: &str) -> Result<(String, PathB
         }
     }
     unreachable!("u32 folders in one second")
+}
+
+/// The plan's predictions next to what the run achieved, for the report; a plan that cannot be
+/// predicted leaves them out of the report and says why in the log.
+pub(crate) fn plan_figures(
+    cfg: &BenchConfig,
+    e: &Evaluation,
+    steps: &[crate::procedure::report::StepDuration],
+) -> Option<crate::procedure::report::PlanFigures> {
+    crate::plan::achieved::figures(cfg, e, steps)
+        .inspect_err(|err| tracing::warn!(%err, "the plan's predictions are not in the report"))
+        .ok()
 }

@@ -6,8 +6,8 @@
 
 use maud::{DOCTYPE, Markup, PreEscaped, html};
 
-use super::RunHeader;
 use super::notation::{self, num, signed};
+use super::{PlanFigures, RunHeader};
 use crate::config::BenchConfig;
 use crate::plot::{Band, Histogram, LinePlot, Marker, RefLine, Series};
 use crate::procedure::coverage::{self, SweepCoverage, step_number};
@@ -96,6 +96,7 @@ pub fn html(header: &RunHeader, cfg: &BenchConfig, e: &Evaluation, ms: &[Measure
                     (risk(e))
                 }
                 (summary(header, e))
+                @if let Some(p) = &header.plan { (plan_and_achieved(header, p)) }
                 (requirements_table(cfg, e, &cov))
                 (estimates_table(e, &cov))
                 (identification(header, cfg))
@@ -111,6 +112,59 @@ pub fn html(header: &RunHeader, cfg: &BenchConfig, e: &Evaluation, ms: &[Measure
         }
     };
     page.into_string()
+}
+
+/// The plan's predicted bench time and 1σ (`shaftcal plan`) next to what the run achieved.
+fn plan_and_achieved(header: &RunHeader, p: &PlanFigures) -> Markup {
+    let ratio = |a: Option<f64>, b: f64| a.filter(|_| b > 0.0).map(|a| a / b);
+    let sigma = |v: f64| format!("{}″", num(v, 3));
+    html! {
+        h2 id="plan" { "Plan and achieved" }
+        p class="note" { (p.time_basis) "." }
+        div class="keep" {
+            table class="plan-time" {
+                thead { tr { th { "step" } th { "predicted bench time" } th { "this run" } } }
+                tbody {
+                    @for s in &p.steps {
+                        tr {
+                            td { (s.step.title()) }
+                            td class="num" { (notation::hms(s.predicted_s)) }
+                            td class="num" { (s.achieved_s.map_or_else(|| "not reached".to_string(), notation::hms)) }
+                        }
+                    }
+                    tr {
+                        th { "whole run, sequential" }
+                        th class="num" { (notation::hms(p.predicted_sequential_s)) }
+                        th class="num" { (notation::hms(header.duration_s)) }
+                    }
+                }
+            }
+            p class="note" {
+                "Predicted for the overlapped schedule " (notation::hms(p.predicted_overlapped_s))
+                "; no schedule can be shorter than " (notation::hms(p.lower_bound_s)) "."
+            }
+        }
+        div class="keep" {
+            table class="plan-sigma" {
+                thead { tr {
+                    th { "estimate" } th { "component" } th { "predicted 1σ" } th { "this run's 1σ" }
+                    th { "run / predicted" } th { "1σ limit" }
+                } }
+                tbody {
+                    @for s in &p.sigma {
+                        tr {
+                            td { (notation::display_name(&s.name)) }
+                            td { (notation::display_name(&s.component)) }
+                            td class="num" { (sigma(s.predicted_as)) }
+                            td class="num" { (s.achieved_as.map_or_else(|| "—".to_string(), sigma)) }
+                            td class="num" { (ratio(s.achieved_as, s.predicted_as).map_or_else(|| "—".to_string(), |r| num(r, 2))) }
+                            td class="num" { (s.limit_as.map_or_else(|| "—".to_string(), |l| notation::limit(l, "arcsec"))) }
+                        }
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// What decided the verdict: failed requirements, why the run stopped, estimation problems.

@@ -8,7 +8,7 @@
 mod compensation;
 mod html;
 mod junit;
-mod notation;
+pub(crate) mod notation;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -63,6 +63,55 @@ pub struct RunHeader {
     pub log: Option<LogFile>,
     /// Why the run stopped early, if it did.
     pub stop_reason: Option<String>,
+    /// What the plan predicted for this configuration, next to what the run achieved.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub plan: Option<PlanFigures>,
+}
+
+/// The plan's predictions (`shaftcal plan`) next to what the run achieved.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PlanFigures {
+    /// Predicted bench time of the sequential plan on real hardware, s.
+    pub predicted_sequential_s: f64,
+    /// Predicted bench time of the overlapped schedule, s.
+    pub predicted_overlapped_s: f64,
+    /// No schedule can be shorter, s.
+    pub lower_bound_s: f64,
+    /// How the run's own times relate to real hardware (a simulated bench runs its motion
+    /// faster than real time).
+    pub time_basis: String,
+    /// Per step: predicted and achieved.
+    pub steps: Vec<PlanStep>,
+    /// Per estimate component: predicted and achieved 1-sigma.
+    pub sigma: Vec<PlanSigma>,
+}
+
+/// One step's predicted bench time and the run's time.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PlanStep {
+    /// The step.
+    pub step: Step,
+    /// Predicted bench time on real hardware, s.
+    pub predicted_s: f64,
+    /// The run's wall time of the step, s (absent if the run did not reach it).
+    pub achieved_s: Option<f64>,
+}
+
+/// One estimate component's predicted and achieved 1-sigma.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PlanSigma {
+    /// The estimate (`eps_beta`, `offsets`, ...).
+    pub id: String,
+    /// What it is.
+    pub name: String,
+    /// The component.
+    pub component: String,
+    /// Predicted from the plan's design and the configured reading noise, arcsec.
+    pub predicted_as: f64,
+    /// Reported by the run, arcsec (absent if not estimated).
+    pub achieved_as: Option<f64>,
+    /// The configured 1-sigma limit, arcsec.
+    pub limit_as: Option<f64>,
 }
 
 /// How long a step took.
