@@ -1,35 +1,27 @@
 //! SocketCAN: the master and a pitch sweep against the simulated drives on `vcan0`.
 //!
-//! Needs a kernel with CAN and a `vcan0` interface (docs/protocols/socketcan-in-a-vm.md). Where the kernel has
-//! none, `open` fails with ENODEV/EAFNOSUPPORT and the test says so and returns; set
-//! `SHAFTCAL_REQUIRE_VCAN=1` (as the VM run does) to make that a failure instead.
+//! Needs a kernel with CAN and a `vcan0` interface (docs/protocols/socketcan-in-a-vm.md), so the
+//! test is `#[ignore]`d for machines without one; `.ci/run` runs it with `--ignored` in a VM
+//! that has vcan0.
 
 use std::time::Duration;
 
-use shaftcal::can::socketcan::{SocketCanBus, is_unavailable};
+use shaftcal::can::socketcan::SocketCanBus;
 use shaftcal::canopen::master::{Master, MasterConfig};
 use shaftcal::gimbal::{AxisConfig, Gimbal, GimbalConfig};
 use shaftcal_sim::bench::{ShaftId, ShaftState};
 use shaftcal_sim::canopen::BusConfig;
 
-fn open(ifname: &str) -> Option<SocketCanBus> {
-    match SocketCanBus::open(ifname) {
-        Ok(b) => Some(b),
-        Err(e) if is_unavailable(&e) && std::env::var_os("SHAFTCAL_REQUIRE_VCAN").is_none() => {
-            eprintln!(
-                "SKIP: {ifname} unavailable ({e}); set SHAFTCAL_REQUIRE_VCAN=1 to require it"
-            );
-            None
-        }
-        Err(e) => panic!("opening {ifname}: {e}"),
-    }
+fn open(ifname: &str) -> SocketCanBus {
+    SocketCanBus::open(ifname).unwrap_or_else(|e| {
+        panic!("opening {ifname}: {e} (this test needs a vcan0 interface: docs/protocols/socketcan-in-a-vm.md)")
+    })
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs a vcan0 interface; .ci/run runs it in a VM that has one"]
 async fn pitch_sweep_on_vcan0() {
-    let (Some(sim_bus), Some(host_bus)) = (open("vcan0"), open("vcan0")) else {
-        return;
-    };
+    let (sim_bus, host_bus) = (open("vcan0"), open("vcan0"));
     let shafts = ShaftState::default();
     let (_control, sim) =
         shaftcal::can::sim::serve(sim_bus, BusConfig::bench(20.0), shafts.clone());

@@ -3,8 +3,8 @@
 //! python-can's `CanutilsLogReader` (candump) and `ASCReader` (Vector ASC). The CSV export of a
 //! JSON channel has one row per message and every field by its dotted path.
 //!
-//! The python-can checks need `python3` with `python-can` (`pip install python-can`); where it
-//! is missing they say so and skip, except under CI (`CI` set), where they fail.
+//! The python-can check needs `python3` with `python-can` (`pip install python-can`), so it is
+//! `#[ignore]`d for machines without it; `.ci/run` installs both and runs it.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -176,25 +176,23 @@ for kind, path in (("candump", sys.argv[1]), ("asc", sys.argv[2])):
 print(json.dumps(out))
 "#;
 
-fn python_can_available() -> bool {
-    let missing = match Command::new("python3").args(["-c", "import can"]).output() {
-        Ok(out) if out.status.success() => return true,
-        Ok(out) => String::from_utf8_lossy(&out.stderr).trim().to_owned(),
-        Err(e) => format!("python3: {e}"),
-    };
+/// Fails, saying what to install, if python-can is missing.
+fn require_python_can() {
+    let out = Command::new("python3")
+        .args(["-c", "import can"])
+        .output()
+        .expect("python3 is required");
     assert!(
-        std::env::var_os("CI").is_none(),
-        "python-can is required under CI: {missing}"
+        out.status.success(),
+        "python-can is required (pip install python-can): {}",
+        String::from_utf8_lossy(&out.stderr).trim()
     );
-    println!("SKIPPED: python-can is not installed (pip install python-can): {missing}");
-    false
 }
 
 #[test]
+#[ignore = "needs python3 with python-can (pip install python-can); .ci/run runs it"]
 fn candump_and_asc_exports_read_back_with_python_can() {
-    if !python_can_available() {
-        return;
-    }
+    require_python_can();
     let tmp = tempfile::tempdir().unwrap();
     let path = recording(tmp.path());
     let candump = tmp.path().join("can.log");

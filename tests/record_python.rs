@@ -3,7 +3,8 @@
 //! message counts, metadata and attachments; it rejects a corrupted copy, and reads the output
 //! of `recover` on a cut file as a clean file.
 //!
-//! Skips, saying so, only when `python3` or the package is missing (CI installs both).
+//! The tests need `python3` with the package, so they are `#[ignore]`d for machines without it;
+//! `.ci/run` installs both and runs them.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -52,24 +53,17 @@ except Exception as e:
 print(json.dumps(out))
 "#;
 
-fn python_mcap_available() -> bool {
-    match Command::new("python3")
+/// Fails, saying what to install, if the independent reader is missing.
+fn require_python_mcap() {
+    let out = Command::new("python3")
         .args(["-c", "import mcap.stream_reader"])
         .output()
-    {
-        Ok(out) if out.status.success() => true,
-        Ok(out) => {
-            println!(
-                "SKIPPED: the Python `mcap` package is not installed (pip install mcap): {}",
-                String::from_utf8_lossy(&out.stderr).trim()
-            );
-            false
-        }
-        Err(e) => {
-            println!("SKIPPED: python3 is not available: {e}");
-            false
-        }
-    }
+        .expect("python3 is required");
+    assert!(
+        out.status.success(),
+        "the Python `mcap` package is required (pip install mcap): {}",
+        String::from_utf8_lossy(&out.stderr).trim()
+    );
 }
 
 fn python_read(path: &Path) -> Value {
@@ -172,10 +166,9 @@ fn counts_by_topic(read: &Value) -> BTreeMap<String, u64> {
 }
 
 #[test]
+#[ignore = "needs python3 with mcap (pip install mcap); .ci/run runs it"]
 fn python_mcap_reads_what_we_write_with_crcs_checked() {
-    if !python_mcap_available() {
-        return;
-    }
+    require_python_mcap();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
     write_run(&path);
@@ -235,10 +228,9 @@ fn python_mcap_reads_what_we_write_with_crcs_checked() {
 }
 
 #[test]
+#[ignore = "needs python3 with mcap (pip install mcap); .ci/run runs it"]
 fn python_mcap_rejects_a_flipped_byte_and_accepts_the_recovered_cut() {
-    if !python_mcap_available() {
-        return;
-    }
+    require_python_mcap();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
     write_run(&path);

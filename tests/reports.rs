@@ -1,6 +1,7 @@
 //! The run folder's reports from real evaluations (the procedure on the direct simulation): the
 //! HTML escapes hostile strings, `compensation.toml` reads back, and `junit.xml` validates against
-//! the published Ant JUnit schema (tests/data/JUnit.xsd) with `xmllint`.
+//! the published Ant JUnit schema (tests/data/JUnit.xsd) with `xmllint` (those tests are
+//! `#[ignore]`d for machines without it; `.ci/run` installs it and runs them).
 
 use std::path::Path;
 use std::process::Command;
@@ -82,20 +83,8 @@ fn header(serial: &str, stop_reason: Option<String>) -> RunHeader {
     }
 }
 
-fn xmllint() -> bool {
-    match Command::new("xmllint").arg("--version").output() {
-        Ok(o) if o.status.success() => true,
-        _ => {
-            assert!(
-                std::env::var_os("SHAFTCAL_REQUIRE_XMLLINT").is_none(),
-                "xmllint is required (apt-get install libxml2-utils)"
-            );
-            println!("SKIPPED: xmllint is not installed (apt-get install libxml2-utils)");
-            false
-        }
-    }
-}
-
+/// Validates with `xmllint`, which the tests calling this need (they are `#[ignore]`d, and
+/// `.ci/run` installs xmllint and runs them).
 fn validate(junit: &Path) {
     let xsd = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/JUnit.xsd");
     let out = Command::new("xmllint")
@@ -104,7 +93,7 @@ fn validate(junit: &Path) {
         .arg(&xsd)
         .arg(junit)
         .output()
-        .unwrap();
+        .expect("xmllint is required: apt-get install libxml2-utils");
     assert!(
         out.status.success(),
         "junit.xml does not validate against JUnit.xsd:\n{}\n{}",
@@ -202,23 +191,33 @@ fn reports_of_a_failing_unit_escape_validate_and_read_back() {
         w.junit
             .contains("classname=\"shaftcal.step1-3\" time=\"4.250\"")
     );
-    if xmllint() {
-        validate(&w.dir.path().join("junit.xml"));
-    }
 }
 
 #[test]
-fn a_stopped_run_marks_its_incomplete_sweep_and_validates() {
-    let cfg = config("default.toml");
-    let (full, ms_all) = run(&cfg, None);
+#[ignore = "needs xmllint (apt-get install libxml2-utils); .ci/run runs it"]
+fn junit_of_a_failing_unit_validates_against_the_xsd() {
+    let cfg = config("out-of-spec.toml");
+    let (e, ms) = run(&cfg, None);
+    let w = write(&cfg, &header(HOSTILE, None), &e, &ms);
+    validate(&w.dir.path().join("junit.xml"));
+}
+
+/// The default unit's run stopped 20 positions into step 8a's sweep.
+fn stopped_in_step_8a(cfg: &BenchConfig) -> (Evaluation, Vec<Measurement>) {
+    let (full, ms_all) = run(cfg, None);
     assert_eq!(full.verdict, Outcome::Pass);
-    // Stop in the middle of step 8a's sweep.
     let cut = ms_all
         .iter()
         .position(|m| m.step == Step::PitchShaft)
         .unwrap()
         + 20;
-    let (e, ms) = run(&cfg, Some(cut));
+    run(cfg, Some(cut))
+}
+
+#[test]
+fn a_stopped_run_marks_its_incomplete_sweep() {
+    let cfg = config("default.toml");
+    let (e, ms) = stopped_in_step_8a(&cfg);
     assert_eq!(e.verdict, Outcome::Error);
     let fits_8a = e.pitch_shaft.as_ref().expect("the partial sweep is fitted");
     assert_eq!(fits_8a.angles_deg.len(), 20);
@@ -263,7 +262,14 @@ fn a_stopped_run_marks_its_incomplete_sweep_and_validates() {
     assert!(row("ins_heading_alignment").contains("|x| ≤ 20″"));
     assert!(w.junit.contains("type=\"incomplete_sweep\""));
     assert!(w.junit.contains("type=\"not_measured\""));
-    if xmllint() {
-        validate(&w.dir.path().join("junit.xml"));
-    }
+}
+
+#[test]
+#[ignore = "needs xmllint (apt-get install libxml2-utils); .ci/run runs it"]
+fn junit_of_a_stopped_run_validates_against_the_xsd() {
+    let cfg = config("default.toml");
+    let (e, ms) = stopped_in_step_8a(&cfg);
+    let h = header("SIM-0001", Some("theodolite T1 did not answer".into()));
+    let w = write(&cfg, &h, &e, &ms);
+    validate(&w.dir.path().join("junit.xml"));
 }

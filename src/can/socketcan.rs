@@ -6,7 +6,8 @@
 //! of blocking (§3.5); we back off and retry until the transmit timeout.
 //!
 //! On a kernel without CAN, [`SocketCanBus::open`] fails with ENODEV (19) or EAFNOSUPPORT (97);
-//! [`is_unavailable`] recognises both so tests can report a skip (§3.6).
+//! [`is_unavailable`] recognises both, telling a machine without CAN from a failing interface
+//! (§3.6).
 
 use std::sync::Arc;
 use std::time::Duration;
