@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 use shaftcal::record::messages::{
     AngleMeasurement, AxisCommand, AxisStatus, CanFrame, Direction, Estimate, EventKind,
     ExchangeOutcome, Face, LogLevel, LogLine, Outcome, Parameter, Payload, ProcedureEvent,
-    StepResult, TheodoliteExchange, Time,
+    StepResult, TheodoliteExchange, Time, UncertaintySource,
 };
 use shaftcal::record::metadata::{
     Configuration, FoxgloveDevice, Instrument, RunResult, Software, Station, UnitUnderTest, to_map,
@@ -121,6 +121,8 @@ fn estimate(i: u32) -> Estimate {
         residuals_arcsec: vec![0.1, -0.3, 0.2, 0.0],
         rms_residual_arcsec: 0.187,
         observations: 4,
+        degrees_of_freedom: None,
+        uncertainty_source: Some(UncertaintySource::ConfiguredReadingNoise),
     }
 }
 

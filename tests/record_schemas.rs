@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 use serde_json::Value;
 use shaftcal::record::messages::{
     Estimate, EventKind, FrameTransform, LogLevel, LogLine, Outcome, Parameter, ProcedureEvent,
-    StepResult,
+    StepResult, UncertaintySource,
 };
 use shaftcal::record::metadata::RunResult;
 use shaftcal::record::{Recorder, RecorderOptions};
@@ -262,6 +262,8 @@ fn procedure_recording(dir: &Path) -> PathBuf {
         residuals_arcsec: vec![0.1, -0.1],
         rms_residual_arcsec: 0.1,
         observations: 2,
+        degrees_of_freedom: Some(90.0),
+        uncertainty_source: Some(UncertaintySource::Combined),
     })
     .unwrap();
     rec.log(&LogLine::new(

@@ -454,6 +454,28 @@ pub struct Estimate {
     pub rms_residual_arcsec: f64,
     /// The number of observations used.
     pub observations: u32,
+    /// Degrees of freedom of the covariance; absent: infinite (a configured, known σ).
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        serialize_with = "finite_opt"
+    )]
+    pub degrees_of_freedom: Option<f64>,
+    /// Where the covariance comes from (absent in logs written before it was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub uncertainty_source: Option<UncertaintySource>,
+}
+
+/// Where an estimate's uncertainty comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum UncertaintySource {
+    /// The scatter of this run's readings (sets or fit residuals).
+    Data,
+    /// The configured reading noise of the theodolites, taken as known.
+    ConfiguredReadingNoise,
+    /// The configured reading noise as a prior, pooled with the data.
+    Combined,
 }
 
 impl Payload for Estimate {
@@ -1024,6 +1046,8 @@ pub(crate) mod samples {
             residuals_arcsec: vec![0.1, -0.2, 0.05],
             rms_residual_arcsec: 0.13,
             observations: 3,
+            degrees_of_freedom: Some(4.0),
+            uncertainty_source: Some(UncertaintySource::Data),
         }
     }
 

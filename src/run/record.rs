@@ -68,9 +68,23 @@ pub(crate) fn log_results(recorder: &Recorder, e: &Evaluation) {
                         .collect(),
                     rms_residual_arcsec: r.fit.rms_as,
                     observations: r.fit.n_used as u32,
+                    degrees_of_freedom: r.tilt.dof,
+                    uncertainty_source: Some(uncertainty_source(r.tilt.source)),
                 });
             }
         }
+    }
+}
+
+fn uncertainty_source(
+    s: crate::procedure::uncertainty::Source,
+) -> record::messages::UncertaintySource {
+    use crate::procedure::uncertainty::Source;
+    use record::messages::UncertaintySource as U;
+    match s {
+        Source::Data => U::Data,
+        Source::ConfiguredReadingNoise => U::ConfiguredReadingNoise,
+        Source::Combined => U::Combined,
     }
 }
 
