@@ -166,6 +166,9 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
         );
     }
     let result = info.metadata.iter().find(|m| m.name == "result");
+    // A run that ended writes its result; a log without one is from a run that was interrupted
+    // (killed, power lost) and then recovered: what it measured is evaluated as a stopped run.
+    let interrupted = result.is_none();
     let stopped = result
         .and_then(|m| m.values.get("outcome"))
         .and_then(|o| match o.as_str() {
@@ -173,22 +176,27 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
             "ABORTED" | "Aborted" => Some(Outcome::Aborted),
             _ => None,
         })
-        .filter(|_| result.and_then(|m| m.values.get("reason")).is_some());
+        .filter(|_| result.and_then(|m| m.values.get("reason")).is_some())
+        .or(interrupted.then_some(Outcome::Error));
     let e = evaluate(&cfg, &ms, stopped);
 
     // The recorded estimates against the recomputed ones.
-    let recorded: Vec<Estimate> = crate::record::read_typed::<Estimate>(run, Estimate::TOPIC)?
-        .into_iter()
-        .map(|m| m.payload)
-        .collect();
+    let recorded: Option<Vec<Estimate>> =
+        match crate::record::read_typed::<Estimate>(run, Estimate::TOPIC) {
+            Ok(r) => Some(r.into_iter().map(|m| m.payload).collect()),
+            // The estimates are logged when a run ends: an interrupted run has none.
+            Err(crate::record::RecordError::NoSuchTopic { .. }) if interrupted => None,
+            Err(e) => return Err(e.into()),
+        };
     let recomputed = [
         &e.ins_shaft,
         &e.star_shaft,
         &e.pitch_shaft,
         &e.pitch_reversal,
     ];
-    let mut identical = recorded.len() == recomputed.iter().filter(|r| r.is_some()).count();
-    for (rec, now) in recorded
+    let recorded_or_none = recorded.as_deref().unwrap_or_default();
+    let mut identical = recorded_or_none.len() == recomputed.iter().filter(|r| r.is_some()).count();
+    for (rec, now) in recorded_or_none
         .iter()
         .zip(recomputed.iter().filter_map(|r| r.as_ref()))
     {
@@ -226,7 +234,11 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
         step_durations: clock.durations(),
         instruments: serde_json::Value::Null,
         log: crate::procedure::report::LogFile::of(run).ok(),
-        stop_reason: stopped.map(|o| format!("the recorded run ended {}", o.as_str())),
+        stop_reason: if interrupted {
+            Some("the recorded run was interrupted (its log has no result record): only what it measured is evaluated".into())
+        } else {
+            stopped.map(|o| format!("the recorded run ended {}", o.as_str()))
+        },
         plan: None,
     };
     let header = RunHeader {
@@ -237,20 +249,38 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
     for r in &e.requirements {
         println!("  {:<8} {:<34} {}", r.outcome.as_str(), r.id, r.detail);
     }
-    println!(
-        "\n{} measurements re-analysed; estimates {} the recorded ones.",
-        ms.len(),
-        if identical {
-            "identical to"
-        } else {
-            "DIFFER from"
+    match recorded {
+        Some(_) => println!(
+            "\n{} measurements re-analysed; estimates {} the recorded ones.",
+            ms.len(),
+            if identical {
+                "identical to"
+            } else {
+                "DIFFER from"
+            }
+        ),
+        None => {
+            let missing: Vec<&str> = crate::procedure::measure::Step::PROCEDURE
+                .iter()
+                .filter(|s| !ms.iter().any(|m| m.step == **s))
+                .map(|s| s.title())
+                .collect();
+            println!(
+                "\nthe run was interrupted: {} measurements evaluated (it logged no estimates to compare with); not measured: {}.",
+                ms.len(),
+                if missing.is_empty() {
+                    "nothing".to_string()
+                } else {
+                    missing.join(", ")
+                }
+            );
         }
-    );
+    }
     for f in files {
         println!("  {}", f.display());
     }
     println!("VERDICT: {}", e.verdict.as_str());
-    Ok(ExitCode::from(if identical {
+    Ok(ExitCode::from(if identical || recorded.is_none() {
         e.verdict.exit_code()
     } else {
         2

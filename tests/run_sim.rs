@@ -499,3 +499,83 @@ fn a_theodolite_moved_from_its_certificate_is_warned_at_the_start_of_the_next_ru
     );
     assert!(!second.contains("warning: theodolite 362515"), "{second}");
 }
+
+/// A run killed in step 6 (no teardown, no summary) leaves `run.mcap.part`; `mcap recover` makes
+/// it a valid log, and `analyze` evaluates what it measured: the steps before the kill, the rest
+/// reported as not measured, the verdict ERROR.
+#[test]
+fn a_killed_runs_recovered_log_is_analysed_for_what_it_measured() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("default.toml");
+    std::fs::write(&cfg, default_config()).unwrap();
+    let mut child = Command::new(bin())
+        .args(["run", cfg.to_str().unwrap(), "--out"])
+        .arg(tmp.path())
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stderr = BufReader::new(child.stderr.take().unwrap());
+    for line in (&mut stderr).lines() {
+        if line.unwrap().starts_with("step: 6 INS azimuth shaft") {
+            break;
+        }
+    }
+    // Let a few sightings of step 6 reach the log (it flushes every second).
+    std::thread::sleep(std::time::Duration::from_millis(2500));
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let part = std::fs::read_dir(tmp.path())
+        .unwrap()
+        .map(|e| e.unwrap().path().join("run.mcap.part"))
+        .find(|p| p.is_file())
+        .expect("the killed run left run.mcap.part");
+    let recovered = tmp.path().join("recovered.mcap");
+    let o = Command::new(bin())
+        .args(["mcap", "recover"])
+        .arg(&part)
+        .arg("--out")
+        .arg(&recovered)
+        .output()
+        .unwrap();
+    // Exit 3: recovered, with the killed writer's unfinished chunk lost.
+    assert!(
+        matches!(o.status.code(), Some(0 | 3)) && recovered.is_file(),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let out = tmp.path().join("analysis");
+    let a = Command::new(bin())
+        .arg("analyze")
+        .arg(&recovered)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&a.stdout);
+    let err = String::from_utf8_lossy(&a.stderr);
+    assert_eq!(a.status.code(), Some(2), "ERROR: {text}\n{err}");
+    assert!(text.contains("the run was interrupted: "), "{text}\n{err}");
+    assert!(
+        text.contains("not measured: 7 star azimuth shaft"),
+        "{text}"
+    );
+    assert!(!text.contains("not measured: 1-3"), "{text}");
+    let r = report(&out);
+    assert_eq!(r["verdict"], "ERROR");
+    assert!(
+        r["header"]["stop_reason"]
+            .as_str()
+            .unwrap()
+            .contains("interrupted"),
+        "{}",
+        r["header"]["stop_reason"]
+    );
+    // What was measured is evaluated: the alignment and the offsets.
+    assert!(
+        r["evaluation"]["offsets"].is_object(),
+        "{}",
+        r["evaluation"]
+    );
+}

@@ -33,6 +33,19 @@ pub enum Step {
 }
 
 impl Step {
+    /// The procedure's steps in order (not the ad-hoc sweep).
+    pub const PROCEDURE: [Step; 9] = [
+        Step::Alignment,
+        Step::DeltaH,
+        Step::LevelOffsets,
+        Step::InsShaft,
+        Step::StarShaft,
+        Step::PitchShaft,
+        Step::PitchReversal,
+        Step::ReturnToZero,
+        Step::Repeat,
+    ];
+
     /// Title for reports and progress.
     pub fn title(self) -> &'static str {
         match self {
