@@ -274,9 +274,9 @@ impl Drive {
         if matches!(self.state, Fault) {
             if rising(0x0080) {
                 // Transition 15.
+                // A stalled load is mechanical: a fault reset clears the fault, not the stall.
                 self.state = SwitchOnDisabled;
                 self.error_code = 0;
-                self.stalled = false;
                 self.disable();
                 return Some(DriveEvent::FaultCleared);
             }
@@ -655,6 +655,16 @@ mod tests {
             Some(DriveEvent::FaultCleared)
         );
         assert_eq!(d.state(), PowerState::SwitchOnDisabled);
+        // The stall persists: enabled again and moved, the drive faults again.
+        d.write_controlword(0x06, MS(3002), &p);
+        d.write_controlword(0x07, MS(3002), &p);
+        d.write_controlword(0x0F, MS(3002), &p);
+        assert_eq!(d.state(), PowerState::OperationEnabled);
+        d.write_controlword(0x2F, MS(3003), &p);
+        d.write_controlword(0x3F, MS(3003), &p);
+        d.latch_target(80_000);
+        let ev = run(&mut d, 3004, 6000, &p);
+        assert_eq!(ev, vec![DriveEvent::Fault(error_code::FOLLOWING_ERROR)]);
     }
 
     #[test]
