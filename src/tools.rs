@@ -194,9 +194,10 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
         &e.pitch_shaft,
         &e.pitch_reversal,
     ];
-    let recorded_or_none = recorded.as_deref().unwrap_or_default();
-    let mut identical = recorded_or_none.len() == recomputed.iter().filter(|r| r.is_some()).count();
-    for (rec, now) in recorded_or_none
+    let recorded_estimates = recorded.as_deref().unwrap_or_default();
+    let mut identical =
+        recorded_estimates.len() == recomputed.iter().filter(|r| r.is_some()).count();
+    for (rec, now) in recorded_estimates
         .iter()
         .zip(recomputed.iter().filter_map(|r| r.as_ref()))
     {
@@ -214,6 +215,7 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
         .map(Path::to_path_buf)
         .unwrap_or_else(|| run.parent().unwrap_or(Path::new(".")).join("analysis"));
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let step_durations = clock.durations();
     let header = RunHeader {
         run_id: run
             .file_stem()
@@ -231,7 +233,8 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
         finished_utc: utc(last_ns),
         hostname: crate::procedure::report::host_name(),
         duration_s: last_ns.saturating_sub(first_ns) as f64 * 1e-9,
-        step_durations: clock.durations(),
+        plan: crate::run::plan_figures(&cfg, &e, &step_durations),
+        step_durations,
         instruments: serde_json::Value::Null,
         log: crate::procedure::report::LogFile::of(run).ok(),
         stop_reason: if interrupted {
@@ -239,11 +242,6 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
         } else {
             stopped.map(|o| format!("the recorded run ended {}", o.as_str()))
         },
-        plan: None,
-    };
-    let header = RunHeader {
-        plan: crate::run::plan_figures(&cfg, &e, &header.step_durations),
-        ..header
     };
     let files = write_reports(&dir, &header, &cfg, &e, &ms)?;
     for r in &e.requirements {

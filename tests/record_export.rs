@@ -6,6 +6,9 @@
 //! The python-can check needs `python3` with `python-can` (`pip install python-can`), so it is
 //! `#[ignore]`d for machines without it; `.ci/run` installs both and runs it.
 
+mod python_support;
+
+use python_support::require_python_module;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -176,23 +179,10 @@ for kind, path in (("candump", sys.argv[1]), ("asc", sys.argv[2])):
 print(json.dumps(out))
 "#;
 
-/// Fails, saying what to install, if python-can is missing.
-fn require_python_can() {
-    let out = Command::new("python3")
-        .args(["-c", "import can"])
-        .output()
-        .expect("python3 is required");
-    assert!(
-        out.status.success(),
-        "python-can is required (pip install python-can): {}",
-        String::from_utf8_lossy(&out.stderr).trim()
-    );
-}
-
 #[test]
 #[ignore = "needs python3 with python-can (pip install python-can); .ci/run runs it"]
 fn candump_and_asc_exports_read_back_with_python_can() {
-    require_python_can();
+    require_python_module("can", "python-can");
     let tmp = tempfile::tempdir().unwrap();
     let path = recording(tmp.path());
     let candump = tmp.path().join("can.log");

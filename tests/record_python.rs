@@ -6,6 +6,9 @@
 //! The tests need `python3` with the package, so they are `#[ignore]`d for machines without it;
 //! `.ci/run` installs both and runs them.
 
+mod python_support;
+
+use python_support::require_python_module;
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::Command;
@@ -52,19 +55,6 @@ except Exception as e:
     out["error"] = type(e).__name__ + ": " + str(e)
 print(json.dumps(out))
 "#;
-
-/// Fails, saying what to install, if the independent reader is missing.
-fn require_python_mcap() {
-    let out = Command::new("python3")
-        .args(["-c", "import mcap.stream_reader"])
-        .output()
-        .expect("python3 is required");
-    assert!(
-        out.status.success(),
-        "the Python `mcap` package is required (pip install mcap): {}",
-        String::from_utf8_lossy(&out.stderr).trim()
-    );
-}
 
 fn python_read(path: &Path) -> Value {
     let out = Command::new("python3")
@@ -168,7 +158,7 @@ fn counts_by_topic(read: &Value) -> BTreeMap<String, u64> {
 #[test]
 #[ignore = "needs python3 with mcap (pip install mcap); .ci/run runs it"]
 fn python_mcap_reads_what_we_write_with_crcs_checked() {
-    require_python_mcap();
+    require_python_module("mcap.stream_reader", "mcap");
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
     write_run(&path);
@@ -230,7 +220,7 @@ fn python_mcap_reads_what_we_write_with_crcs_checked() {
 #[test]
 #[ignore = "needs python3 with mcap (pip install mcap); .ci/run runs it"]
 fn python_mcap_rejects_a_flipped_byte_and_accepts_the_recovered_cut() {
-    require_python_mcap();
+    require_python_module("mcap.stream_reader", "mcap");
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
     write_run(&path);

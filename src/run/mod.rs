@@ -192,6 +192,7 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
     }
 
     let evaluation = evaluate(&cfg, &measurements, stopped);
+    let step_durations = clock.durations();
     let mut header = RunHeader {
         run_id,
         unit_model: cfg.unit.model.clone(),
@@ -209,13 +210,12 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
         finished_utc: utc_now(),
         hostname: host_name(),
         duration_s: t0.elapsed().as_secs_f64(),
-        step_durations: clock.durations(),
+        plan: plan_figures(&cfg, &evaluation, &step_durations),
+        step_durations,
         instruments: session.identities_json(),
         log: None,
         stop_reason: stop_reason.clone(),
-        plan: None,
     };
-    header.plan = plan_figures(&cfg, &evaluation, &header.step_durations);
     log_results(&recorder, &evaluation);
     let mut files =
         write_reports(&dir, &header, &cfg, &evaluation, &measurements).map_err(|source| {

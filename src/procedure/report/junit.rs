@@ -65,31 +65,20 @@ fn timestamp(rfc3339: &str) -> String {
 /// The steps a requirement's step label covers: "6" is step 6, "8" steps 8a and 8b, "6-8"
 /// steps 6 to 8b, "1-3" the alignment.
 fn steps_of(label: &str) -> Vec<Step> {
-    const ALL: [Step; 9] = [
-        Step::Alignment,
-        Step::DeltaH,
-        Step::LevelOffsets,
-        Step::InsShaft,
-        Step::StarShaft,
-        Step::PitchShaft,
-        Step::PitchReversal,
-        Step::ReturnToZero,
-        Step::Repeat,
-    ];
     let major = |s: Step| -> Option<u32> {
         step_number(s)
             .split(|c: char| !c.is_ascii_digit())
             .next()
             .and_then(|d| d.parse().ok())
     };
-    if let Some(s) = ALL.iter().find(|s| step_number(**s) == label) {
+    if let Some(s) = Step::PROCEDURE.iter().find(|s| step_number(**s) == label) {
         return vec![*s];
     }
     if let Some((Ok(a), Ok(b))) = label
         .split_once('-')
         .map(|(a, b)| (a.trim().parse::<u32>(), b.trim().parse::<u32>()))
     {
-        return ALL
+        return Step::PROCEDURE
             .iter()
             .copied()
             .filter(|s| {
@@ -99,7 +88,8 @@ fn steps_of(label: &str) -> Vec<Step> {
             })
             .collect();
     }
-    ALL.iter()
+    Step::PROCEDURE
+        .iter()
         .copied()
         .filter(|s| {
             let n = step_number(*s);
