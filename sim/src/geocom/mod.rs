@@ -26,6 +26,7 @@
 pub mod config;
 pub mod device;
 pub mod fault;
+pub mod tcp;
 pub mod wire;
 
 use std::io;
@@ -42,6 +43,7 @@ use tokio_util::codec::Decoder;
 pub use config::{Identity, TheodoliteConfig};
 pub use device::{Device, Emit, Reading};
 pub use fault::{Fault, ScheduledFault, Trigger};
+pub use tcp::{TcpServer, bind_tcp};
 
 use crate::bench::ShaftState;
 use crate::pty::Pty;
