@@ -6,7 +6,9 @@
 
 use std::time::{Duration, Instant};
 
-use shaftcal::geocom::{Client, ClientOptions, Error, Face, InclineMode, LinkError, NoOperator};
+use shaftcal::geocom::{
+    Client, ClientOptions, Error, Face, InclineMode, LinkError, NoOperator, Port,
+};
 use shaftcal::sim::bench::ShaftState;
 use shaftcal::sim::geocom::{
     Fault, PtyServer, ScheduledFault, TheodoliteConfig, serve_pty, wire_time,
@@ -32,7 +34,7 @@ fn opts() -> ClientOptions {
     }
 }
 
-async fn open(server: &PtyServer) -> Client<tokio_serial::SerialStream> {
+async fn open(server: &PtyServer) -> Client<Port> {
     Client::open(&server.path.to_string_lossy(), 115_200, opts())
         .await
         .expect("open the PTY slave")

@@ -100,11 +100,14 @@ pub struct Station {
     pub operator: String,
 }
 
-/// One theodolite on a serial port (Leica GeoCOM).
+/// One theodolite on a serial port or behind a serial-device server (Leica GeoCOM).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TheodoliteConfig {
-    /// Serial port (ignored for the simulated bench, which assigns a pseudo-terminal).
+    /// Where the instrument is: a serial port (`/dev/serial/by-id/…`, `/dev/ttyUSB0`), or
+    /// `tcp://HOST:PORT` of a serial-device server in raw TCP mode (`baud` is then set on the
+    /// server, not here; an IPv6 host in brackets). Ignored for the simulated bench, which assigns
+    /// a pseudo-terminal.
     #[serde(default)]
     pub port: Option<String>,
     /// Baud rate.
@@ -618,7 +621,8 @@ impl BenchConfig {
             if self.backend == Backend::Hardware && t.port.is_none() {
                 return err(
                     format!("theodolites.{name}"),
-                    "a real bench needs `port` (e.g. \"/dev/ttyUSB0\")".into(),
+                    "a real bench needs `port` (e.g. \"/dev/ttyUSB0\" or \"tcp://192.168.1.50:4001\")"
+                        .into(),
                 );
             }
             if ![

@@ -83,6 +83,9 @@ pub fn values(cfg: &BenchConfig) -> Result<(), Failure> {
             10,
             "the number of retries after a timeout",
         )?;
+        if let Some(port) = &t.port {
+            crate::geocom::Address::parse(port).or_else(|e| fail(k("port"), e.to_string()))?;
+        }
     }
     let c = &cfg.can;
     let rates: &[u32] = match c.transport {
@@ -552,6 +555,10 @@ mod tests {
                 "18446744073709551615",
             ),
             ("theodolites.T1", "retries", "4294967295"),
+            ("theodolites.T1", "port", "\"tcp://host\""),
+            ("theodolites.T1", "port", "\"tcp://host:70000\""),
+            ("theodolites.T1", "port", "\"tcp://:4001\""),
+            ("theodolites.T1", "port", "\"rfc2217://host:4001\""),
             ("fixtures", "c1_squareness_as", "nan"),
             ("fixtures", "mirror_m_as", "[10.0, -5.0, 3.0]"),
             ("fixtures", "mirror_m_as", "[10.0]"),
@@ -576,6 +583,14 @@ mod tests {
                 "[{table}] {key} = {value}: {e} names the line `{line}`"
             );
         }
+    }
+
+    #[test]
+    fn a_tcp_port_without_a_port_number_names_the_key() {
+        let (e, line) = with("theodolites.T1", "port", "\"tcp://host\"").unwrap_err();
+        assert!(e.contains("theodolites.T1.port"), "{e}");
+        assert!(e.contains("tcp://HOST:PORT"), "{e}");
+        assert_eq!(line, "port = \"tcp://host\"");
     }
 
     #[test]
@@ -611,6 +626,9 @@ mod tests {
             ("can", "bitrate", "500000"),
             ("axes.star_pitch", "velocity_deg_s", "1.0"),
             ("fixtures", "c1_squareness_as", "-3.5"),
+            ("theodolites.T1", "port", "\"tcp://192.168.1.50:4001\""),
+            ("theodolites.T1", "port", "\"tcp://[fe80::1]:4001\""),
+            ("theodolites.T1", "port", "\"/dev/ttyUSB0\""),
         ] {
             with(table, key, value).unwrap_or_else(|e| panic!("{key} = {value}: {}", e.0));
         }

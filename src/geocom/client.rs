@@ -19,6 +19,7 @@ use super::frame::{
     DEFAULT_DOUBLE_PRECISION, DecodeError, FrameError, MAX_TRANSACTION_ID, Params, RequestFrame,
     Value,
 };
+use super::port::Port;
 use super::request::{
     AngleComplete, Angles, ChangeFace, DeviceConfig, Face, GetAngle1, GetAngle5, GetDeviceConfig,
     GetDoublePrecision, GetFace, GetFirmwareVersion, GetGeoComVersion, GetInstrumentName,
@@ -253,17 +254,12 @@ pub struct Client<T> {
     motorized: Option<bool>,
 }
 
-impl Client<tokio_serial::SerialStream> {
-    /// Open a serial port (8N1, no flow control) and [`connect`](Client::connect).
+impl Client<Port> {
+    /// Open `port` and [`connect`](Client::connect): a `tcp://HOST:PORT` connects over TCP
+    /// (`baud` ignored, the connect bounded by `opts.timeout`), anything else opens that serial
+    /// port at `baud`, 8N1, no flow control ([`Port::open`]).
     pub async fn open(port: &str, baud: u32, opts: ClientOptions) -> Result<Self, Error> {
-        use tokio_serial::SerialPortBuilderExt;
-        let stream = tokio_serial::new(port, baud)
-            .data_bits(tokio_serial::DataBits::Eight)
-            .parity(tokio_serial::Parity::None)
-            .stop_bits(tokio_serial::StopBits::One)
-            .flow_control(tokio_serial::FlowControl::None)
-            .open_native_async()
-            .map_err(|e| LinkError::Io(e.into()))?;
+        let stream = Port::open(port, baud, opts.timeout).await?;
         Self::connect(stream, opts).await
     }
 }
@@ -687,6 +683,15 @@ fn outcome_of<O>(a: &Attempt<O>) -> Outcome {
             LinkError::Com { code, .. } => Outcome::ComError { code: *code },
             LinkError::Closed => Outcome::Closed,
             LinkError::Io(e) => Outcome::Io {
+                error: e.to_string(),
+            },
+            // Opening errors; no exchange ends in them.
+            e @ (LinkError::Address(_)
+            | LinkError::Resolve { .. }
+            | LinkError::Refused { .. }
+            | LinkError::Unreachable { .. }
+            | LinkError::ConnectTimeout { .. }
+            | LinkError::Connect { .. }) => Outcome::Io {
                 error: e.to_string(),
             },
         },

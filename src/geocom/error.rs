@@ -76,6 +76,103 @@ pub enum LinkError {
     /// Reading or writing the port failed.
     #[error("I/O: {0}")]
     Io(#[from] std::io::Error),
+    /// The configured port is not a usable address.
+    #[error(transparent)]
+    Address(#[from] AddressError),
+    /// The host name of a `tcp://` address did not resolve.
+    #[error(
+        "{address}: cannot resolve `{host}`: {source} (check the host name, or give its IP address)"
+    )]
+    Resolve {
+        /// The address as configured.
+        address: String,
+        /// The host name.
+        host: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// Nothing listens on the TCP port of a `tcp://` address.
+    #[error(
+        "{address}: connection refused (check that the serial-device server is on and serves the theodolite's serial port on TCP port {port})"
+    )]
+    Refused {
+        /// The address as configured.
+        address: String,
+        /// The TCP port.
+        port: u16,
+    },
+    /// The host of a `tcp://` address cannot be reached.
+    #[error(
+        "{address}: host unreachable: {source} (check the network cable, the host's IP address and the route to its network)"
+    )]
+    Unreachable {
+        /// The address as configured.
+        address: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A TCP connection was not established in time.
+    #[error(
+        "{address}: no answer to the connection within {timeout_ms} ms (check the host's address and that no firewall drops the connection)"
+    )]
+    ConnectTimeout {
+        /// The address as configured.
+        address: String,
+        /// The connect timeout, ms.
+        timeout_ms: u128,
+    },
+    /// Any other failure to connect over TCP.
+    #[error("{address}: cannot connect: {source}")]
+    Connect {
+        /// The address as configured.
+        address: String,
+        /// Why.
+        source: std::io::Error,
+    },
+}
+
+/// A port string that is neither a serial device nor a valid `tcp://HOST:PORT`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum AddressError {
+    /// `tcp://` without `:PORT`.
+    #[error("`{address}` has no TCP port: write tcp://HOST:PORT (e.g. tcp://192.168.1.50:4001)")]
+    MissingPort {
+        /// The address as configured.
+        address: String,
+    },
+    /// The port is not a number in 1 … 65535.
+    #[error("`{address}`: `{port}` is not a TCP port number (1 … 65535): write tcp://HOST:PORT")]
+    BadPort {
+        /// The address as configured.
+        address: String,
+        /// The text after the last `:`.
+        port: String,
+    },
+    /// The host is empty or malformed.
+    #[error(
+        "`{address}` has no valid host: write tcp://HOST:PORT (a name, an IPv4 address, or an IPv6 address in brackets)"
+    )]
+    BadHost {
+        /// The address as configured.
+        address: String,
+    },
+    /// An IPv6 host without brackets (its colons cannot be told from the port's).
+    #[error("`{address}`: write an IPv6 host in brackets, e.g. tcp://[fe80::1]:4001")]
+    UnbracketedIpv6 {
+        /// The address as configured.
+        address: String,
+    },
+    /// A `SCHEME://` other than `tcp://`.
+    #[error(
+        "`{address}`: `{scheme}://` is not supported: give a serial port (e.g. /dev/ttyUSB0) or tcp://HOST:PORT (a serial-device server in raw TCP mode)"
+    )]
+    UnsupportedScheme {
+        /// The address as configured.
+        address: String,
+        /// The scheme given.
+        scheme: String,
+    },
 }
 
 /// The instrument executed (or refused) the RPC and answered with a hard error code.

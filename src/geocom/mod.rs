@@ -1,4 +1,5 @@
-//! Leica GeoCOM over RS-232: the driver for the bench theodolites (`docs/protocols/geocom.md`).
+//! Leica GeoCOM over RS-232, or over TCP to a serial-device server: the driver for the bench
+//! theodolites (`docs/protocols/geocom.md`).
 //!
 //! Layers, from the wire up:
 //! * [`frame`]: pure request encoding, reply parsing, typed values, CRC-16/ARC;
@@ -6,6 +7,7 @@
 //! * [`request`]: one type per RPC, with its reply parser and timeout class;
 //! * [`client`]: the async client over any `AsyncRead + AsyncWrite` stream, with per-RPC
 //!   timeouts, retries, transaction-id checks and the per-exchange record;
+//! * [`port`]: the stream to the instrument, a serial port or `tcp://HOST:PORT`;
 //! * [`consts`]: named RPC numbers and return codes; [`error`]: the error types.
 //!
 //! ```no_run
@@ -25,6 +27,7 @@ pub mod codec;
 pub mod consts;
 pub mod error;
 pub mod frame;
+pub mod port;
 pub mod request;
 
 pub use client::{
@@ -32,8 +35,9 @@ pub use client::{
     TwoFace, Warning, probe,
 };
 pub use consts::{grc, rpc};
-pub use error::{Error, InstrumentError, LinkError, OperatorError};
+pub use error::{AddressError, Error, InstrumentError, LinkError, OperatorError};
 pub use frame::{DecodeError, FrameError, Reply, Value};
+pub use port::{Address, Port};
 pub use request::{
     AngleComplete, AngleCorrections, Angles, DeviceConfig, Face, InclineMode, PosMode, Request,
     TimeoutClass, Version,

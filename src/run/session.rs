@@ -7,7 +7,6 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use tokio::sync::Mutex;
-use tokio_serial::SerialStream;
 
 use super::connect::{client_options, open_can};
 use super::guard::{DriveGuard, TeardownReport};
@@ -17,7 +16,7 @@ use super::progress::console_prompt;
 use super::record::{angle_record, exchange_record, hex};
 use crate::canopen::master::{Master, MasterTasks};
 use crate::config::{Backend, BenchConfig, CanTransport};
-use crate::geocom::{Client, InstrumentInfo};
+use crate::geocom::{Client, InstrumentInfo, Port};
 use crate::gimbal::AxisId;
 use crate::procedure::bench::BenchError;
 use crate::record::{self, Recorder};
@@ -26,7 +25,7 @@ use crate::simbench::fault::{FaultInjection, PendingFault};
 use crate::simbench::hil::{BenchRecord, HilBench, Operator};
 
 /// The bench as a run drives it.
-pub(crate) type RunBench = HilBench<SerialStream, FaultInjection<GimbalMotion>>;
+pub(crate) type RunBench = HilBench<Port, FaultInjection<GimbalMotion>>;
 
 /// Everything connected for a run.
 #[derive(Default)]
@@ -78,7 +77,8 @@ impl Session {
         let slcan_path = self
             .devices
             .as_ref()
-            .map(|d| d.can_path.display().to_string());
+            .and_then(|d| d.slcan_path())
+            .map(|p| p.display().to_string());
         let (master, tasks) = open_can(cfg, slcan_path.as_deref()).await?;
         self.master = Some((master.clone(), tasks));
         // Every CAN frame into the log.
