@@ -14,6 +14,7 @@
 
 pub mod bench;
 pub mod canopen;
+pub mod clock;
 pub mod geocom;
 pub mod model;
 pub mod pty;

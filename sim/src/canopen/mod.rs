@@ -23,6 +23,7 @@ use std::time::Duration;
 use tokio::sync::{mpsc, oneshot};
 
 use crate::bench::{ShaftId, ShaftState};
+use crate::clock::SimClock;
 pub use node::{DriveNode, DriveStatus, NmtState};
 
 /// A classic CAN frame as the simulated bus carries it.
@@ -219,8 +220,37 @@ impl BusConfig {
 
 enum Command {
     Inject(u8, Fault),
+    InjectAfter(u8, u64, Fault),
+    Clear(Option<u8>),
+    Pending(oneshot::Sender<Vec<PendingFault>>),
+    ReportTo(FaultSink),
     Status(u8, oneshot::Sender<Option<DriveStatus>>),
 }
+
+/// A fault scheduled to be injected into a drive after more frames addressed to it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PendingFault {
+    /// The drive's node id.
+    pub node: u8,
+    /// Frames from the host addressed to the node still to pass.
+    pub frames_left: u64,
+    /// The fault.
+    pub fault: Fault,
+}
+
+/// A fault applied to a drive, as reported to a [`FaultSink`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AppliedFault {
+    /// The drive's node id.
+    pub node: u8,
+    /// Communication time since the drives started.
+    pub at: Duration,
+    /// The fault.
+    pub fault: Fault,
+}
+
+/// Where the drives report each fault as it is applied.
+pub type FaultSink = mpsc::UnboundedSender<AppliedFault>;
 
 /// The bus side of a running set of drives.
 #[derive(Debug)]
@@ -241,6 +271,10 @@ impl std::fmt::Debug for Command {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Self::Inject(n, x) => write!(f, "Inject({n}, {x:?})"),
+            Self::InjectAfter(n, k, x) => write!(f, "InjectAfter({n}, {k}, {x:?})"),
+            Self::Clear(n) => write!(f, "Clear({n:?})"),
+            Self::Pending(_) => write!(f, "Pending"),
+            Self::ReportTo(_) => write!(f, "ReportTo"),
             Self::Status(n, _) => write!(f, "Status({n})"),
         }
     }
@@ -250,6 +284,36 @@ impl DriveControl {
     /// Inject a fault into drive `node`. Returns false if the drives stopped.
     pub async fn inject(&self, node: u8, fault: Fault) -> bool {
         self.cmd.send(Command::Inject(node, fault)).await.is_ok()
+    }
+
+    /// Inject `fault` into drive `node` once `frames` more frames from the host addressed to it
+    /// (its NMT, SYNC, SDO and RPDO frames) have been handled; 0 injects now. Returns false if
+    /// the drives stopped.
+    pub async fn inject_after(&self, node: u8, frames: u64, fault: Fault) -> bool {
+        self.cmd
+            .send(Command::InjectAfter(node, frames, fault))
+            .await
+            .is_ok()
+    }
+
+    /// Drop the scheduled faults of drive `node` (`None`: of every drive) and clear what
+    /// persists of the injected ones ([`DriveNode::clear_faults`]).
+    pub async fn clear(&self, node: Option<u8>) -> bool {
+        self.cmd.send(Command::Clear(node)).await.is_ok()
+    }
+
+    /// The faults scheduled and not yet injected.
+    pub async fn pending(&self) -> Vec<PendingFault> {
+        let (tx, rx) = oneshot::channel();
+        if self.cmd.send(Command::Pending(tx)).await.is_err() {
+            return Vec::new();
+        }
+        rx.await.unwrap_or_default()
+    }
+
+    /// Report every fault applied from now on to `sink`.
+    pub async fn report_faults(&self, sink: FaultSink) -> bool {
+        self.cmd.send(Command::ReportTo(sink)).await.is_ok()
     }
 
     /// A status snapshot of drive `node`.
@@ -266,6 +330,16 @@ impl DriveControl {
 pub fn spawn_drives(
     config: BusConfig,
     shafts: ShaftState,
+) -> (DriveLink, DriveControl, tokio::task::JoinHandle<()>) {
+    spawn_drives_with_clock(config, shafts, SimClock::new())
+}
+
+/// [`spawn_drives`] on the simulated clock `clock`: its rate scales the drives' motion (0
+/// freezes it), while heartbeats, SDO and PDO timing stay on the tokio clock.
+pub fn spawn_drives_with_clock(
+    config: BusConfig,
+    shafts: ShaftState,
+    clock: SimClock,
 ) -> (DriveLink, DriveControl, tokio::task::JoinHandle<()>) {
     let (to_drives, mut rx) = mpsc::channel::<CanFrame>(256);
     let (tx, from_drives) = mpsc::channel::<CanFrame>(1024);
@@ -285,6 +359,25 @@ pub fn spawn_drives(
         let mut interval = tokio::time::interval(tick);
         interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         let mut commands_open = true;
+        let mut pending: Vec<PendingFault> = Vec::new();
+        let mut sink: Option<FaultSink> = None;
+        let mut rate = 1.0;
+        let apply = |nodes: &mut Vec<DriveNode>,
+                     out: &mut Vec<CanFrame>,
+                     sink: &Option<FaultSink>,
+                     id: u8,
+                     fault: Fault| {
+            for n in nodes.iter_mut().filter(|n| n.node_id() == id) {
+                n.inject(fault, out);
+                if let Some(s) = sink {
+                    let _ = s.send(AppliedFault {
+                        node: id,
+                        at: start.elapsed(),
+                        fault,
+                    });
+                }
+            }
+        };
         loop {
             for f in out.drain(..) {
                 if tx.send(f).await.is_err() {
@@ -295,11 +388,23 @@ pub fn spawn_drives(
             tokio::select! {
                 biased;
                 c = cmd_rx.recv(), if commands_open => match c {
-                    Some(Command::Inject(id, fault)) => {
-                        for n in nodes.iter_mut().filter(|n| n.node_id() == id) {
-                            n.inject(fault, &mut out);
+                    Some(Command::Inject(id, fault)) => apply(&mut nodes, &mut out, &sink, id, fault),
+                    Some(Command::InjectAfter(id, 0, fault)) => {
+                        apply(&mut nodes, &mut out, &sink, id, fault);
+                    }
+                    Some(Command::InjectAfter(node, frames_left, fault)) => {
+                        pending.push(PendingFault { node, frames_left, fault });
+                    }
+                    Some(Command::Clear(which)) => {
+                        pending.retain(|p| which.is_some_and(|w| w != p.node));
+                        for n in nodes.iter_mut().filter(|n| which.is_none_or(|w| w == n.node_id())) {
+                            n.clear_faults();
                         }
                     }
+                    Some(Command::Pending(reply)) => {
+                        let _ = reply.send(pending.clone());
+                    }
+                    Some(Command::ReportTo(s)) => sink = Some(s),
                     Some(Command::Status(id, reply)) => {
                         let s = nodes.iter().find(|n| n.node_id() == id).map(DriveNode::status);
                         let _ = reply.send(s);
@@ -312,9 +417,32 @@ pub fn spawn_drives(
                     for n in &mut nodes {
                         n.handle(now, &f, &mut out);
                     }
+                    // Count the frame for the faults waiting on it; inject those now due.
+                    let mut due = Vec::new();
+                    pending.retain_mut(|p| {
+                        if nodes.iter().any(|n| n.node_id() == p.node && n.addressed_by(&f)) {
+                            p.frames_left -= 1;
+                        }
+                        if p.frames_left == 0 {
+                            due.push((p.node, p.fault));
+                            false
+                        } else {
+                            true
+                        }
+                    });
+                    for (id, fault) in due {
+                        apply(&mut nodes, &mut out, &sink, id, fault);
+                    }
                 }
                 _ = interval.tick() => {
                     let now = start.elapsed();
+                    let r = clock.rate();
+                    if r != rate {
+                        rate = r;
+                        for n in &mut nodes {
+                            n.set_rate(r, now);
+                        }
+                    }
                     for n in &mut nodes {
                         n.poll(now, &mut out);
                     }
@@ -348,9 +476,18 @@ pub fn serve_slcan_pty(
     config: BusConfig,
     shafts: ShaftState,
 ) -> std::io::Result<(PathBuf, SlcanPtyHandle)> {
+    serve_slcan_pty_with_clock(config, shafts, SimClock::new())
+}
+
+/// [`serve_slcan_pty`] on the simulated clock `clock` ([`spawn_drives_with_clock`]).
+pub fn serve_slcan_pty_with_clock(
+    config: BusConfig,
+    shafts: ShaftState,
+    clock: SimClock,
+) -> std::io::Result<(PathBuf, SlcanPtyHandle)> {
     let pty = crate::pty::Pty::open()?;
     let path = pty.path.clone();
-    let (link, control, drives) = spawn_drives(config, shafts);
+    let (link, control, drives) = spawn_drives_with_clock(config, shafts, clock);
     let task = tokio::spawn(async move {
         let keepalive = pty.keepalive;
         let r =
@@ -460,6 +597,80 @@ mod tests {
         assert!((truth - 80.0).abs() < 0.001, "{truth}");
         let st = control.status(N3).await.unwrap();
         assert_eq!(st.position, 233_017);
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_fault_waits_for_its_frames_and_clear_undoes_what_persists() {
+        let mut cfg = BusConfig::bench(1.0);
+        cfg.drives.retain(|d| d.node_id == N3);
+        let (mut link, control, _task) = spawn_drives(cfg, ShaftState::default());
+        let (sink, mut applied) = mpsc::unbounded_channel();
+        control.report_faults(sink).await;
+        expect(&mut link, 0x703).await;
+        // Abort the third SDO request: two pass untouched.
+        control
+            .inject_after(N3, 2, Fault::AbortNextSdo(0x0800_0000))
+            .await;
+        assert_eq!(control.pending().await.len(), 1);
+        assert_eq!(read(&mut link, 0x1000, 0).await[0], 0x43);
+        assert!(applied.try_recv().is_err(), "one frame of two has passed");
+        // A frame for another node does not count.
+        link.to_drives
+            .send(CanFrame::standard(0x601, &[0x40, 0, 0x10, 0, 0, 0, 0, 0]))
+            .await
+            .unwrap();
+        assert_eq!(read(&mut link, 0x1000, 0).await[0], 0x43);
+        let r = read(&mut link, 0x1000, 0).await;
+        assert_eq!(r, [0x80, 0x00, 0x10, 0, 0, 0, 0, 0x08]);
+        assert_eq!(
+            applied.recv().await.unwrap().fault,
+            Fault::AbortNextSdo(0x0800_0000)
+        );
+        assert!(control.pending().await.is_empty());
+        // Silence, then clear: the heartbeat comes back.
+        control.inject(N3, Fault::Silence(true)).await;
+        control.inject_after(N3, 5, Fault::Stall).await;
+        let quiet =
+            tokio::time::timeout(Duration::from_millis(500), expect(&mut link, 0x703)).await;
+        assert!(quiet.is_err(), "silent");
+        control.clear(Some(N3)).await;
+        assert!(
+            control.pending().await.is_empty(),
+            "scheduled faults dropped"
+        );
+        expect(&mut link, 0x703).await;
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_paused_clock_freezes_motion_but_not_the_heartbeat() {
+        let shafts = ShaftState::default();
+        let mut cfg = BusConfig::bench(1.0);
+        cfg.drives.retain(|d| d.node_id == N3);
+        let clock = SimClock::new();
+        let (mut link, _control, _task) =
+            spawn_drives_with_clock(cfg, shafts.clone(), clock.clone());
+        expect(&mut link, 0x703).await;
+        write(&mut link, 0x6060, 0, &[1]).await;
+        for cw in [0x06u8, 0x07, 0x0F] {
+            write(&mut link, 0x6040, 0, &[cw, 0]).await;
+        }
+        write(&mut link, 0x607A, 0, &233_017i32.to_le_bytes()).await;
+        write(&mut link, 0x6040, 0, &[0x2F, 0]).await;
+        write(&mut link, 0x6040, 0, &[0x3F, 0]).await;
+        tokio::time::sleep(Duration::from_millis(1000)).await;
+        clock.set_rate(0.0).unwrap();
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        let held = shafts.snapshot().theta;
+        assert!(held > 0.0);
+        tokio::time::sleep(Duration::from_secs(10)).await;
+        assert_eq!(shafts.snapshot().theta, held, "frozen while paused");
+        expect(&mut link, 0x703).await;
+        let sw = read(&mut link, 0x6041, 0).await;
+        assert_eq!(sw[5] & 0x04, 0, "target not reached");
+        clock.set_rate(1.0).unwrap();
+        tokio::time::sleep(Duration::from_secs(4)).await;
+        let truth = shafts.snapshot().theta.to_degrees();
+        assert!((truth - 80.0).abs() < 0.001, "{truth}");
     }
 
     #[tokio::test(start_paused = true)]

@@ -96,6 +96,7 @@ pub struct DriveNode {
     faults: Injected,
     last_now: Option<Duration>,
     motion_now: Duration,
+    rate: f64,
 }
 
 fn default_od(cfg: &DriveConfig) -> ObjectDictionary {
@@ -321,6 +322,7 @@ impl DriveNode {
             faults: Injected::default(),
             last_now: None,
             motion_now: Duration::ZERO,
+            rate: 1.0,
         };
         n.write_truth();
         n
@@ -397,6 +399,35 @@ impl DriveNode {
         }
     }
 
+    /// Clear every injected fault that persists: the node talks and beats again, a pending SDO
+    /// abort or response loss is dropped, a stalled load is released. A latched drive fault stays
+    /// until the master resets it, as on a real drive.
+    pub fn clear_faults(&mut self) {
+        self.faults = Injected::default();
+        self.drive.set_stalled(false);
+    }
+
+    /// Run motion at `rate` times its configured speed from the next clock step on (the
+    /// simulation's clock rate; 0 freezes motion where it is). Communication keeps its timing.
+    pub fn set_rate(&mut self, rate: f64, now: Duration) {
+        self.advance_clock(now);
+        self.rate = rate.max(0.0);
+    }
+
+    /// Whether a frame from the host is addressed to this node: its NMT commands (and NMT
+    /// broadcasts), SYNC, its SDO requests and its receive PDOs.
+    pub fn addressed_by(&self, frame: &CanFrame) -> bool {
+        let id = u32::from(self.cfg.node_id);
+        if frame.extended {
+            return false;
+        }
+        match frame.id {
+            0 => matches!(frame.data().get(1), Some(&n) if n == 0 || u32::from(n) == id),
+            0x080 => true,
+            x => x == 0x600 + id || [0x200, 0x300, 0x400, 0x500].iter().any(|b| x == b + id),
+        }
+    }
+
     fn on_drive_event(&mut self, ev: DriveEvent, out: &mut Vec<CanFrame>) {
         let (code, reg) = match ev {
             DriveEvent::Fault(code) => (code, 0x01u8 | if code >> 12 == 8 { 0x80 } else { 0 }),
@@ -415,7 +446,8 @@ impl DriveNode {
 
     fn advance_clock(&mut self, now: Duration) {
         if let Some(last) = self.last_now.replace(now) {
-            let dt = now.saturating_sub(last).as_secs_f64() * self.cfg.time_scale.max(0.0);
+            let dt =
+                now.saturating_sub(last).as_secs_f64() * self.cfg.time_scale.max(0.0) * self.rate;
             self.motion_now += Duration::from_secs_f64(dt);
         }
     }

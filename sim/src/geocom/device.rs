@@ -129,6 +129,7 @@ pub struct Device {
     rpc_counts: HashMap<u16, u64>,
     held: Vec<u8>,
     busy_until: Duration,
+    fired: Vec<super::fault::FiredFault>,
 }
 
 fn param_f64(p: &[String], i: usize) -> Option<f64> {
@@ -183,6 +184,7 @@ impl Device {
             rpc_counts: HashMap::new(),
             held: Vec::new(),
             busy_until: Duration::ZERO,
+            fired: Vec::new(),
         };
         dev.set_target(target);
         dev
@@ -191,6 +193,17 @@ impl Device {
     /// The configuration.
     pub fn config(&self) -> &TheodoliteConfig {
         &self.cfg
+    }
+
+    /// Request lines received so far (the count [`super::Trigger::Request`] and
+    /// [`super::Trigger::From`] refer to).
+    pub fn lines(&self) -> u64 {
+        self.lines
+    }
+
+    /// The faults that fired since the last call, oldest first.
+    pub fn take_fired(&mut self) -> Vec<super::fault::FiredFault> {
+        std::mem::take(&mut self.fired)
     }
 
     /// Mutable configuration (errors, faults, identity…); takes effect with the next request.
@@ -206,6 +219,13 @@ impl Device {
         if let Some((hz, v)) = self.ideal(face) {
             self.pointing = (hz, v);
         }
+    }
+
+    /// The target in view changes while the telescope stays where it points (the bench truth
+    /// changed under it: a mirror tilted); a reading takes the new target if it is within the
+    /// capture radius.
+    pub fn set_target_keep_pointing(&mut self, target: Option<Sighting>) {
+        self.target = target;
     }
 
     /// The operator turns the telescope to the other face (non-motorized instruments) and sets it
@@ -313,9 +333,15 @@ impl Device {
             .map(|i| {
                 let f = &self.cfg.faults[i];
                 let fault = f.fault.clone();
-                if !matches!(f.trigger, super::fault::Trigger::EveryRpc { .. }) {
+                if !f.recurring() {
                     self.cfg.faults.remove(i);
                 }
+                self.fired.push(super::fault::FiredFault {
+                    line: line_no,
+                    rpc: Some(req.rpc),
+                    at_s: start.as_secs_f64(),
+                    fault: fault.clone(),
+                });
                 fault
             });
         let mut header = ReplyHeader {

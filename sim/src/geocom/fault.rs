@@ -75,6 +75,12 @@ pub enum Trigger {
         /// RPC number.
         rpc: u16,
     },
+    /// On every request line from the n-th on (1-based): an instrument that stays silent,
+    /// slow or noisy until the fault is cleared.
+    From {
+        /// First line number.
+        n: u64,
+    },
 }
 
 /// A fault and when it fires. One-shot triggers fire once.
@@ -111,8 +117,30 @@ impl ScheduledFault {
             Trigger::Request { n } => n == line_no,
             Trigger::Rpc { rpc: r, n } => rpc == Some((r, n)),
             Trigger::EveryRpc { rpc: r } => rpc.is_some_and(|(x, _)| x == r),
+            Trigger::From { n } => line_no >= n,
         }
     }
+
+    /// Whether the fault stays scheduled after it fired.
+    pub fn recurring(&self) -> bool {
+        matches!(
+            self.trigger,
+            Trigger::EveryRpc { .. } | Trigger::From { .. }
+        )
+    }
+}
+
+/// A fault that fired: on which request line, for which RPC, at what simulated time.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct FiredFault {
+    /// The request line it fired on (1-based).
+    pub line: u64,
+    /// The RPC of that request, if the line was a valid request.
+    pub rpc: Option<u16>,
+    /// Simulated time, seconds since the instrument started.
+    pub at_s: f64,
+    /// What it did.
+    pub fault: Fault,
 }
 
 mod secs {

@@ -42,27 +42,66 @@ use tokio_util::codec::Decoder;
 
 pub use config::{Identity, TheodoliteConfig};
 pub use device::{Device, Emit, Reading};
-pub use fault::{Fault, ScheduledFault, Trigger};
+pub use fault::{Fault, FiredFault, ScheduledFault, Trigger};
 pub use tcp::{TcpServer, bind_tcp};
 
 use crate::bench::ShaftState;
+use crate::clock::SimClock;
 use crate::pty::Pty;
 use crate::theodolite::{Face, Sighting};
 
-/// A cloneable handle on one simulated theodolite, shared by its server task and the bench (or
-/// the simulated operator).
+/// A cloneable handle on one simulated theodolite, shared by its server tasks (one per
+/// transport or connection) and the bench (or the simulated operator).
 #[derive(Debug, Clone)]
-pub struct SimTheodolite(Arc<Mutex<Device>>);
+pub struct SimTheodolite {
+    device: Arc<Mutex<Device>>,
+    clock: SimClock,
+    fired: Arc<Mutex<Option<FaultSink>>>,
+}
+
+/// Where a theodolite reports the faults that fired (see [`SimTheodolite::report_faults`]).
+pub type FaultSink = tokio::sync::mpsc::UnboundedSender<FiredFault>;
 
 impl SimTheodolite {
-    /// A new instrument watching the shafts `shafts`.
+    /// A new instrument watching the shafts `shafts`, on its own simulated clock.
     pub fn new(config: TheodoliteConfig, shafts: ShaftState) -> Self {
-        Self(Arc::new(Mutex::new(Device::new(config, shafts))))
+        Self::with_clock(config, shafts, SimClock::new())
+    }
+
+    /// A new instrument on the simulated clock `clock` (shared with the rest of a bench, so
+    /// that a pause or a change of rate applies to all of it).
+    pub fn with_clock(config: TheodoliteConfig, shafts: ShaftState, clock: SimClock) -> Self {
+        Self {
+            device: Arc::new(Mutex::new(Device::new(config, shafts))),
+            clock,
+            fired: Arc::new(Mutex::new(None)),
+        }
     }
 
     /// Run `f` on the device state.
     pub fn with<R>(&self, f: impl FnOnce(&mut Device) -> R) -> R {
-        f(&mut self.0.lock().unwrap_or_else(PoisonError::into_inner))
+        f(&mut self.device.lock().unwrap_or_else(PoisonError::into_inner))
+    }
+
+    /// The instrument's simulated clock.
+    pub fn clock(&self) -> &SimClock {
+        &self.clock
+    }
+
+    /// Send every fault that fires from now on to `sink` (replacing an earlier one).
+    pub fn report_faults(&self, sink: FaultSink) {
+        *self.fired.lock().unwrap_or_else(PoisonError::into_inner) = Some(sink);
+    }
+
+    fn forward_fired(&self, fired: Vec<FiredFault>) {
+        if fired.is_empty() {
+            return;
+        }
+        if let Some(sink) = &*self.fired.lock().unwrap_or_else(PoisonError::into_inner) {
+            for f in fired {
+                let _ = sink.send(f);
+            }
+        }
     }
 
     /// Put a target in view and set the telescope on it in the current face.
@@ -84,6 +123,11 @@ impl SimTheodolite {
     pub fn inject(&self, fault: ScheduledFault) {
         self.with(|d| d.config_mut().faults.push(fault));
     }
+
+    /// Remove every scheduled fault; returns how many there were.
+    pub fn clear_faults(&self) -> usize {
+        self.with(|d| std::mem::take(&mut d.config_mut().faults).len())
+    }
 }
 
 /// Why [`serve`] returned.
@@ -102,8 +146,10 @@ pub fn wire_time(n: usize, baud: u32) -> Duration {
 
 /// Serve GeoCOM on any byte stream until the peer closes it or a fault drops the link.
 ///
-/// Requests are handled one at a time, like the instrument (docs/protocols/geocom.md §2.1). Simulated time is
-/// tokio time since the call, so paused-clock tests run positioning and late replies instantly.
+/// Requests are handled one at a time, like the instrument (docs/protocols/geocom.md §2.1). The
+/// instrument's own time (positioning, measuring, late replies) is the theodolite's
+/// [`SimClock`], so paused-clock tests run it instantly and a paused simulation holds every reply
+/// not yet scheduled; a reply already scheduled keeps its time.
 /// With wire-time emulation a request is handled only once its last byte would have arrived, and
 /// a reply is written once its last byte would have been sent.
 pub async fn serve<T: AsyncRead + AsyncWrite + Unpin>(
@@ -134,11 +180,19 @@ pub async fn serve<T: AsyncRead + AsyncWrite + Unpin>(
                 head_arrival = last_read;
                 now = now.max(rx_clock);
             }
-            let emits = sim.with(|d| d.handle_line(&line, now - start));
+            let sim_now = sim.clock.at(now);
+            let (emits, fired) = sim.with(|d| (d.handle_line(&line, sim_now), d.take_fired()));
+            sim.forward_fired(fired);
             for emit in emits {
                 match emit {
                     Emit::Write { at, bytes } => {
-                        let mut deadline = start + at;
+                        let mut deadline = match sim.clock.real_at(at) {
+                            Some(real) => real,
+                            None => {
+                                sim.clock.sleep_until(at).await;
+                                Instant::now()
+                            }
+                        };
                         if let Some(baud) = baud {
                             deadline = deadline.max(tx_free) + wire_time(bytes.len(), baud);
                             tx_free = deadline;
@@ -148,7 +202,7 @@ pub async fn serve<T: AsyncRead + AsyncWrite + Unpin>(
                         io.flush().await?;
                     }
                     Emit::Disconnect { at } => {
-                        wait_until(start + at, false).await;
+                        sim.clock.sleep_until(at).await;
                         return Ok(ServeEnd::Disconnected);
                     }
                 }
@@ -260,6 +314,48 @@ mod tests {
             got >= expect && got < expect + Duration::from_millis(2),
             "{got:?} vs {expect:?}"
         );
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_paused_clock_holds_the_measurement_and_a_silent_fault_lasts_until_cleared() {
+        let cfg = TheodoliteConfig {
+            measure_time: 1.0,
+            ..TheodoliteConfig::default()
+        };
+        let sim = SimTheodolite::new(cfg, ShaftState::default());
+        let (sink, mut fired) = tokio::sync::mpsc::unbounded_channel();
+        sim.report_faults(sink);
+        let (client, server) = tokio::io::duplex(4096);
+        tokio::spawn(serve(server, sim.clone()));
+        let (rd, mut wr) = tokio::io::split(client);
+        let mut rd = tokio::io::BufReader::new(rd);
+        sim.clock().set_rate(0.0).unwrap();
+        // TMC_GetAngle1 takes the instrument's measuring time: held while paused.
+        wr.write_all(b"%R1Q,2003:1\r\n").await.unwrap();
+        let mut line = String::new();
+        let held = tokio::time::timeout(Duration::from_secs(30), rd.read_line(&mut line)).await;
+        assert!(held.is_err(), "answered while paused: {line}");
+        sim.clock().set_rate(1.0).unwrap();
+        rd.read_line(&mut line).await.unwrap();
+        assert!(line.starts_with("%R1P,0,0:0,"), "{line}");
+        // Silent from the next request on, until cleared.
+        let next = sim.with(|d| d.lines()) + 1;
+        sim.inject(ScheduledFault {
+            trigger: Trigger::From { n: next },
+            fault: Fault::NoReply,
+        });
+        for _ in 0..3 {
+            wr.write_all(b"%R1Q,5004:\r\n").await.unwrap();
+            line.clear();
+            let r = tokio::time::timeout(Duration::from_secs(5), rd.read_line(&mut line)).await;
+            assert!(r.is_err(), "silent: {line}");
+        }
+        assert_eq!(fired.recv().await.unwrap().line, next);
+        assert_eq!(sim.clear_faults(), 1);
+        wr.write_all(b"%R1Q,5004:\r\n").await.unwrap();
+        line.clear();
+        rd.read_line(&mut line).await.unwrap();
+        assert_eq!(line, "%R1P,0,0:0,\"TM30\"\r\n");
     }
 
     #[tokio::test(start_paused = true)]
