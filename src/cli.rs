@@ -170,12 +170,53 @@ pub enum ResultsCommand {
 /// `shaftcal sim ...`
 #[derive(Debug, Subcommand)]
 pub enum SimCommand {
-    /// Start the simulated bench of a configuration, print one JSON line naming each device's
-    /// path, and serve until standard input closes or the process is signalled.
+    /// Start the simulated bench of a configuration, print one JSON line naming every endpoint,
+    /// and serve until SIGTERM or SIGINT (or until standard input closes, when it is the control
+    /// channel). docs/simulator.md has the devices, the control commands and examples.
     Serve {
         /// The bench configuration (its `[sim]` table).
         config: PathBuf,
+        /// Also serve each theodolite on TCP, HOST:PORT: port 0 picks free ports, any other is
+        /// the first of consecutive ports in the order of the theodolites' names.
+        #[arg(long, value_name = "HOST:PORT")]
+        tcp: Option<std::net::SocketAddr>,
+        /// Where the drives are: `slcan` (an emulated SLCAN adapter on a pseudo-terminal) or
+        /// `socketcan:IFACE` (e.g. socketcan:vcan0).
+        #[arg(long, value_name = "slcan|socketcan:IFACE", default_value = "slcan", value_parser = parse_sim_can)]
+        can: SimCan,
+        /// Take control commands on this Unix socket instead of standard input (which is then
+        /// not read at all).
+        #[arg(long, value_name = "PATH")]
+        control_socket: Option<PathBuf>,
+        /// Play this scenario (TOML timeline of control commands in simulated time).
+        #[arg(long, value_name = "FILE")]
+        scenario: Option<PathBuf>,
+        /// Record every control command and fault to this MCAP file.
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<PathBuf>,
+        /// The simulation's seed (over the scenario's and the configuration's).
+        #[arg(long)]
+        seed: Option<u64>,
     },
+}
+
+/// Where `sim serve` puts the simulated drives.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum SimCan {
+    /// Behind an emulated SLCAN adapter on a pseudo-terminal.
+    Slcan,
+    /// On a SocketCAN interface.
+    SocketCan(String),
+}
+
+fn parse_sim_can(s: &str) -> Result<SimCan, String> {
+    match s.split_once(':') {
+        None if s == "slcan" => Ok(SimCan::Slcan),
+        Some(("socketcan", iface)) if !iface.is_empty() => Ok(SimCan::SocketCan(iface.to_string())),
+        _ => Err(format!(
+            "{s:?}: write slcan or socketcan:IFACE (e.g. socketcan:vcan0)"
+        )),
+    }
 }
 
 /// `shaftcal mcap ...`

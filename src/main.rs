@@ -45,7 +45,35 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             print!("{}", out.text);
             Ok(ExitCode::from(u8::from(!out.limits_met)))
         }
-        Command::Sim(SimCommand::Serve { config }) => runtime()?.block_on(sim_serve(config)),
+        Command::Sim(SimCommand::Serve {
+            config,
+            tcp,
+            can,
+            control_socket,
+            scenario,
+            record,
+            seed,
+        }) => {
+            let cfg = shaftcal::config::BenchConfig::from_file(&config)?;
+            let scenario = scenario
+                .map(|p| shaftcal::simbench::scenario::Scenario::from_file(&p))
+                .transpose()?;
+            let opts = shaftcal::simbench::serve::ServeOptions {
+                devices: shaftcal::simbench::devices::DeviceOptions {
+                    tcp,
+                    socketcan: match can {
+                        shaftcal::cli::SimCan::Slcan => None,
+                        shaftcal::cli::SimCan::SocketCan(i) => Some(i),
+                    },
+                },
+                control_socket,
+                scenario,
+                record,
+                seed,
+            };
+            runtime()?.block_on(shaftcal::simbench::serve::run(cfg, opts))?;
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Probe { config } => runtime()?.block_on(shaftcal::tools::probe(&config)),
         Command::Analyze { run, out } => shaftcal::tools::analyze(&run, out.as_deref()),
         Command::Mcap(McapCommand::Info { file }) => {
@@ -177,28 +205,6 @@ fn print_summary(summary: &shaftcal::run::RunSummary) -> std::io::Result<()> {
     }
     writeln!(o, "\nVERDICT: {}", summary.verdict.as_str())?;
     o.flush()
-}
-
-async fn sim_serve(config: std::path::PathBuf) -> anyhow::Result<ExitCode> {
-    let cfg = shaftcal::config::BenchConfig::from_file(&config)?;
-    let devices = shaftcal::simbench::devices::start(&cfg)
-        .context("cannot start the simulated bench (are pseudo-terminals available?)")?;
-    println!("{}", devices.paths_json());
-    use std::io::Write as _;
-    std::io::stdout().flush()?;
-    // Serve until standard input closes or a signal arrives.
-    let stdin_closed = tokio::task::spawn_blocking(|| {
-        let mut sink = Vec::new();
-        let _ = std::io::stdin().read_to_end(&mut sink);
-    });
-    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
-    tokio::select! {
-        _ = stdin_closed => {}
-        _ = tokio::signal::ctrl_c() => {}
-        _ = term.recv() => {}
-    }
-    devices.stop();
-    Ok(ExitCode::SUCCESS)
 }
 
 fn model_eval(file: Option<std::path::PathBuf>) -> anyhow::Result<ExitCode> {

@@ -47,7 +47,10 @@ pub async fn probe(config: &Path) -> anyhow::Result<ExitCode> {
             }
         }
     }
-    let slcan_path = devices.as_ref().map(|d| d.can_path.display().to_string());
+    let slcan_path = devices
+        .as_ref()
+        .and_then(|d| d.slcan_path())
+        .map(|p| p.display().to_string());
     let link = can_link_name(&cfg, slcan_path.as_deref());
     match open_can(&cfg, slcan_path.as_deref()).await {
         Ok((master, tasks)) => {

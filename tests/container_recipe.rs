@@ -178,7 +178,7 @@ fn stages_are_named_referenced_correctly_and_on_the_right_images() {
             .copies
             .iter()
             .any(|(f, src, dst)| f.as_deref() == Some(build.name.as_str())
-                && src == &[bin.clone()]
+                && src == std::slice::from_ref(&bin)
                 && dst == "/usr/local/bin/shaftcal"),
         "{:?}",
         runtime.copies

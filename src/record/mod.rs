@@ -743,13 +743,20 @@ impl Recorder {
     /// Writes `result` as the last record, the summary and the footer, fsyncs, and renames
     /// the file to its final name. Any error since the start is returned here; the file then
     /// stays `.mcap.part` (use [`recover`]).
-    pub fn finish(mut self, result: &RunResult) -> Result<Finished, RecordError> {
+    pub fn finish(self, result: &RunResult) -> Result<Finished, RecordError> {
+        self.end(Some(result.clone()))
+    }
+
+    /// Closes a log that is not a run's (the simulation's log of `sim serve`): the summary and
+    /// the footer, fsync, the final name, and no result record.
+    pub fn close(self) -> Result<Finished, RecordError> {
+        self.end(None)
+    }
+
+    fn end(mut self, result: Option<RunResult>) -> Result<Finished, RecordError> {
         self.close_live();
         let (ack, done) = sync_channel(1);
-        let outcome = match self.tx.send(Cmd::Finish {
-            result: result.clone(),
-            ack,
-        }) {
+        let outcome = match self.tx.send(Cmd::Finish { result, ack }) {
             Ok(()) => done.recv().map_err(|_| self.gone()),
             Err(_) => Err(self.gone()),
         };

@@ -54,7 +54,8 @@ pub(crate) enum Cmd {
         ack: Option<SyncSender<Result<(), RecordError>>>,
     },
     Finish {
-        result: RunResult,
+        /// `None`: a log that is not a run's (the simulation's), closed without a result record.
+        result: Option<RunResult>,
         ack: SyncSender<Result<Finished, RecordError>>,
     },
     /// The recorder was dropped without `finish()`: close the file but keep the `.part` name.
@@ -242,7 +243,7 @@ impl WriterThread {
                     }
                 }
                 Cmd::Finish { result, ack } => {
-                    let outcome = finish(state, &shared, &result, &part_path, &final_path);
+                    let outcome = finish(state, &shared, result.as_ref(), &part_path, &final_path);
                     if let Err(e) = &outcome {
                         shared.fail(e);
                     }
@@ -310,7 +311,7 @@ fn sync_into_file(w: mcap::Writer<DurableFile>) -> Result<File, RecordError> {
 fn finish(
     state: State,
     shared: &Shared,
-    result: &RunResult,
+    result: Option<&RunResult>,
     part_path: &Path,
     final_path: &Path,
 ) -> Result<Finished, RecordError> {
@@ -319,17 +320,19 @@ fn finish(
     };
     let messages = shared.written.load(Ordering::Relaxed);
     let dropped = shared.dropped.load(Ordering::Relaxed);
-    let record = WrittenResult {
-        result,
-        messages_written: messages,
-        messages_dropped: dropped,
-        end_unix_ns: shared.clock.now_ns(),
-    };
-    let map = to_map(&record).map_err(RecordError::Encode)?;
-    w.write_metadata(&Metadata {
-        name: WrittenResult::NAME.into(),
-        metadata: map,
-    })?;
+    if let Some(result) = result {
+        let record = WrittenResult {
+            result,
+            messages_written: messages,
+            messages_dropped: dropped,
+            end_unix_ns: shared.clock.now_ns(),
+        };
+        let map = to_map(&record).map_err(RecordError::Encode)?;
+        w.write_metadata(&Metadata {
+            name: WrittenResult::NAME.into(),
+            metadata: map,
+        })?;
+    }
     let summary = w.finish()?;
     let file = sync_into_file(*w)?;
     let bytes = file.metadata().map_err(RecordError::Write)?.len();

@@ -1,18 +1,52 @@
 //! Starting the simulated devices of a bench configuration: one simulated GeoCOM theodolite per
-//! configured instrument on its own pseudo-terminal, and the three simulated CiA 402 drives
-//! behind an emulated SLCAN adapter on another. Used by `shaftcal run` (backend "sim") and
-//! `shaftcal sim serve`.
+//! configured instrument on its own pseudo-terminal (and, for `sim serve --tcp`, on a TCP port
+//! too), and the three simulated CiA 402 drives behind an emulated SLCAN adapter on another
+//! pseudo-terminal or on a SocketCAN interface. All of them run on one simulated clock. Used by
+//! `shaftcal run` (backend "sim") and `shaftcal sim serve`.
 
 use std::collections::BTreeMap;
+use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 
 use shaftcal_sim::bench::{ShaftId, ShaftState};
-use shaftcal_sim::canopen::{BusConfig, DriveConfig, SlcanPtyHandle, serve_slcan_pty};
-use shaftcal_sim::geocom::{Identity, PtyServer, TheodoliteConfig, serve_pty};
+use shaftcal_sim::canopen::{BusConfig, DriveConfig, DriveControl, serve_slcan_pty_with_clock};
+use shaftcal_sim::clock::SimClock;
+use shaftcal_sim::geocom::{
+    Identity, PtyServer, SimTheodolite, TcpServer, TheodoliteConfig, bind_tcp, serve_pty_with,
+};
 
 use super::world::World;
 use crate::config::{AxisConfig, BenchConfig};
+
+/// Where the simulated drives are on the bus.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum CanEndpoint {
+    /// Behind an emulated SLCAN adapter on this pseudo-terminal.
+    Slcan(PathBuf),
+    /// On this SocketCAN interface.
+    SocketCan(String),
+}
+
+/// How the simulated devices are reached.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct DeviceOptions {
+    /// Also serve each theodolite on TCP: port 0 picks free ports, any other port is the first of
+    /// consecutive ports in the order of the theodolites' names.
+    pub tcp: Option<SocketAddr>,
+    /// Put the drives on this SocketCAN interface instead of an SLCAN pseudo-terminal.
+    pub socketcan: Option<String>,
+}
+
+/// The running simulated drives.
+#[derive(Debug)]
+pub struct SimCan {
+    /// Where they are.
+    pub endpoint: CanEndpoint,
+    /// Fault injection and status.
+    pub control: DriveControl,
+    tasks: Vec<tokio::task::AbortHandle>,
+}
 
 /// The running simulated devices.
 pub struct SimDevices {
@@ -20,26 +54,84 @@ pub struct SimDevices {
     pub world: Arc<Mutex<World>>,
     /// The true shaft angles.
     pub shafts: ShaftState,
-    /// Theodolites by name.
+    /// The simulated clock of every device.
+    pub clock: SimClock,
+    /// Theodolites by name, on their pseudo-terminals.
     pub theodolites: BTreeMap<String, PtyServer>,
-    /// The SLCAN adapter's pseudo-terminal.
-    pub can_path: PathBuf,
+    /// Theodolites by name, on TCP (with [`DeviceOptions::tcp`]).
+    pub tcp: BTreeMap<String, TcpServer>,
     /// The drives.
-    pub can: SlcanPtyHandle,
+    pub can: SimCan,
+}
+
+/// Why the simulated devices could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    /// No pseudo-terminal.
+    #[error(
+        "cannot open a pseudo-terminal for the simulated devices: {0} (is /dev/ptmx there and devpts mounted?)"
+    )]
+    Pty(#[source] std::io::Error),
+    /// The TCP port is taken or not ours.
+    #[error(
+        "cannot serve theodolite {name} on TCP {addr}: {source} (choose another port, or port 0 for free ones)"
+    )]
+    Tcp {
+        /// The theodolite.
+        name: String,
+        /// The address.
+        addr: SocketAddr,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The SocketCAN interface is missing or down.
+    #[error(
+        "cannot open SocketCAN interface {iface}: {source} (is it up? sudo ip link add dev {iface} type vcan && sudo ip link set {iface} up)"
+    )]
+    SocketCan {
+        /// The interface.
+        iface: String,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 impl SimDevices {
-    /// The paths other programs open, as `shaftcal sim serve` prints them.
+    /// The SLCAN adapter's pseudo-terminal, if the drives are behind one.
+    pub fn slcan_path(&self) -> Option<&std::path::Path> {
+        match &self.can.endpoint {
+            CanEndpoint::Slcan(p) => Some(p),
+            CanEndpoint::SocketCan(_) => None,
+        }
+    }
+
+    /// The instruments by name.
+    pub fn instruments(&self) -> BTreeMap<String, SimTheodolite> {
+        self.theodolites
+            .iter()
+            .map(|(k, v)| (k.clone(), v.theodolite.clone()))
+            .collect()
+    }
+
+    /// The endpoints other programs open, as `shaftcal sim serve` prints them.
     pub fn paths_json(&self) -> serde_json::Value {
         let t: serde_json::Map<String, serde_json::Value> = self
             .theodolites
             .iter()
             .map(|(k, v)| (k.clone(), v.path.display().to_string().into()))
             .collect();
-        serde_json::json!({
-            "theodolites": t,
-            "can": { "slcan": self.can_path.display().to_string() },
-        })
+        let tcp: serde_json::Map<String, serde_json::Value> = self
+            .tcp
+            .iter()
+            .map(|(k, v)| (k.clone(), v.addr.to_string().into()))
+            .collect();
+        let can = match &self.can.endpoint {
+            CanEndpoint::Slcan(p) => serde_json::json!({ "slcan": p.display().to_string() }),
+            CanEndpoint::SocketCan(i) => serde_json::json!({ "socketcan": i }),
+        };
+        serde_json::json!({ "theodolites": t, "tcp": tcp, "can": can })
     }
 
     /// Stop every device task.
@@ -47,7 +139,12 @@ impl SimDevices {
         for t in self.theodolites.into_values() {
             t.task.abort();
         }
-        self.can.task.abort();
+        for t in self.tcp.into_values() {
+            t.task.abort();
+        }
+        for t in self.can.tasks {
+            t.abort();
+        }
     }
 }
 
@@ -83,69 +180,151 @@ fn drive(shaft: ShaftId, a: &AxisConfig, name: &str, time_scale: f64, serial: u3
     d
 }
 
-/// Start the simulated devices of `cfg`. Must be called inside a tokio runtime.
-pub fn start(cfg: &BenchConfig) -> std::io::Result<SimDevices> {
-    let sim = cfg.sim.clone().unwrap_or_default();
-    let world = World::new(cfg);
-    let shafts = ShaftState::default();
-    let scale = sim.time_scale.max(1.0);
-    let mut theodolites = BTreeMap::new();
-    for (k, (name, t)) in cfg.theodolites.iter().enumerate() {
-        let errors = world.instruments.get(name).cloned().unwrap_or_default();
-        let base = TheodoliteConfig::default();
-        let tc = TheodoliteConfig {
-            identity: Identity {
-                serial: 362_514 + k as u32,
-                ..Identity::default()
-            },
-            motorized: true,
-            crc_supported: true,
-            errors,
-            seed: sim.seed.wrapping_mul(1000) + k as u64,
-            // Positioning and settling in simulated time, scaled like the drives.
-            slew_rate: base.slew_rate * scale,
-            settle_time: base.settle_time / scale,
-            measure_time: base.measure_time / scale,
-            wire_baud: Some(t.baud),
-            ..base
-        };
-        theodolites.insert(name.clone(), serve_pty(tc, shafts.clone())?);
-    }
-    let a = &cfg.axes;
-    let bus = BusConfig {
-        drives: vec![
-            drive(
-                ShaftId::InsAzimuth,
-                &a.ins_azimuth,
-                "SimGimbal-INS-Azimuth",
-                scale,
-                0x5100_0001,
-            ),
-            drive(
-                ShaftId::StarAzimuth,
-                &a.star_azimuth,
-                "SimGimbal-Star-Azimuth",
-                scale,
-                0x5100_0002,
-            ),
-            drive(
-                ShaftId::StarPitch,
-                &a.star_pitch,
-                "SimGimbal-Star-Pitch",
-                scale,
-                0x5100_0003,
-            ),
-        ],
-        tick_ms: 1.0,
+/// Start the simulated devices of `cfg` on pseudo-terminals. Must be called inside a tokio
+/// runtime.
+pub fn start(cfg: &BenchConfig) -> Result<SimDevices, StartError> {
+    let parts = Parts::new(cfg)?;
+    let (path, h) =
+        serve_slcan_pty_with_clock(parts.bus.clone(), parts.shafts.clone(), parts.clock.clone())
+            .map_err(StartError::Pty)?;
+    Ok(parts.with_can(SimCan {
+        endpoint: CanEndpoint::Slcan(path),
+        control: h.control,
+        tasks: vec![h.task.abort_handle()],
+    }))
+}
+
+/// Start the simulated devices of `cfg` reachable as `opts` says (`shaftcal sim serve`).
+pub async fn start_with(cfg: &BenchConfig, opts: &DeviceOptions) -> Result<SimDevices, StartError> {
+    let mut devices = match &opts.socketcan {
+        None => start(cfg)?,
+        Some(iface) => {
+            let parts = Parts::new(cfg)?;
+            let sock = crate::can::socketcan::SocketCanBus::open(iface).map_err(|source| {
+                StartError::SocketCan {
+                    iface: iface.clone(),
+                    source,
+                }
+            })?;
+            let (link, control, drives) = shaftcal_sim::canopen::spawn_drives_with_clock(
+                parts.bus.clone(),
+                parts.shafts.clone(),
+                parts.clock.clone(),
+            );
+            let bridge = crate::can::sim::attach(sock, link);
+            parts.with_can(SimCan {
+                endpoint: CanEndpoint::SocketCan(iface.clone()),
+                control,
+                tasks: vec![drives.abort_handle(), bridge.abort_handle()],
+            })
+        }
     };
-    let (can_path, can) = serve_slcan_pty(bus, shafts.clone())?;
-    Ok(SimDevices {
-        world: Arc::new(Mutex::new(world)),
-        shafts,
-        theodolites,
-        can_path,
-        can,
-    })
+    if let Some(base) = opts.tcp {
+        for (k, (name, pty)) in devices.theodolites.iter().enumerate() {
+            let mut addr = base;
+            if base.port() != 0 {
+                let port = u16::try_from(usize::from(base.port()) + k).unwrap_or(0);
+                addr.set_port(port);
+            }
+            let server = bind_tcp(addr, pty.theodolite.clone())
+                .await
+                .map_err(|source| StartError::Tcp {
+                    name: name.clone(),
+                    addr,
+                    source,
+                })?;
+            devices.tcp.insert(name.clone(), server);
+        }
+    }
+    Ok(devices)
+}
+
+/// Everything but the drives' transport: the world, the clock, the theodolites on their
+/// pseudo-terminals and the drives' configuration.
+struct Parts {
+    world: World,
+    shafts: ShaftState,
+    clock: SimClock,
+    theodolites: BTreeMap<String, PtyServer>,
+    bus: BusConfig,
+}
+
+impl Parts {
+    fn new(cfg: &BenchConfig) -> Result<Self, StartError> {
+        let sim = cfg.sim.clone().unwrap_or_default();
+        let world = World::new(cfg);
+        let shafts = ShaftState::default();
+        let clock = SimClock::new();
+        let scale = sim.time_scale.max(1.0);
+        let mut theodolites = BTreeMap::new();
+        for (k, (name, t)) in cfg.theodolites.iter().enumerate() {
+            let errors = world.instruments.get(name).cloned().unwrap_or_default();
+            let base = TheodoliteConfig::default();
+            let tc = TheodoliteConfig {
+                identity: Identity {
+                    serial: 362_514 + k as u32,
+                    ..Identity::default()
+                },
+                motorized: true,
+                crc_supported: true,
+                errors,
+                seed: sim.seed.wrapping_mul(1000) + k as u64,
+                // Positioning and settling in simulated time, scaled like the drives.
+                slew_rate: base.slew_rate * scale,
+                settle_time: base.settle_time / scale,
+                measure_time: base.measure_time / scale,
+                wire_baud: Some(t.baud),
+                ..base
+            };
+            let t = SimTheodolite::with_clock(tc, shafts.clone(), clock.clone());
+            theodolites.insert(name.clone(), serve_pty_with(t).map_err(StartError::Pty)?);
+        }
+        let a = &cfg.axes;
+        let bus = BusConfig {
+            drives: vec![
+                drive(
+                    ShaftId::InsAzimuth,
+                    &a.ins_azimuth,
+                    "SimGimbal-INS-Azimuth",
+                    scale,
+                    0x5100_0001,
+                ),
+                drive(
+                    ShaftId::StarAzimuth,
+                    &a.star_azimuth,
+                    "SimGimbal-Star-Azimuth",
+                    scale,
+                    0x5100_0002,
+                ),
+                drive(
+                    ShaftId::StarPitch,
+                    &a.star_pitch,
+                    "SimGimbal-Star-Pitch",
+                    scale,
+                    0x5100_0003,
+                ),
+            ],
+            tick_ms: 1.0,
+        };
+        Ok(Parts {
+            world,
+            shafts,
+            clock,
+            theodolites,
+            bus,
+        })
+    }
+
+    fn with_can(self, can: SimCan) -> SimDevices {
+        SimDevices {
+            world: Arc::new(Mutex::new(self.world)),
+            shafts: self.shafts,
+            clock: self.clock,
+            theodolites: self.theodolites,
+            tcp: BTreeMap::new(),
+            can,
+        }
+    }
 }
 
 /// The gimbal driver's configuration of an axis from the bench configuration.

@@ -127,15 +127,7 @@ where
                 let errors = w.set_up(name, station, set > 0);
                 let sighting = w.sighting(station, target);
                 if let Some(t) = instruments.get(name) {
-                    t.with(|d| {
-                        let cfg = d.config_mut();
-                        cfg.errors.circle_zero = errors.circle_zero;
-                        cfg.errors.residual_tilt = errors.residual_tilt;
-                        cfg.errors.collimation = errors.collimation;
-                        cfg.errors.tilt_axis = errors.tilt_axis;
-                        cfg.errors.vertical_index = errors.vertical_index;
-                        d.set_target(Some(sighting));
-                    });
+                    super::world::apply_set_up(t, &errors, Some(sighting));
                 }
                 Ok(())
             }

@@ -9,10 +9,11 @@ use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
-use shaftcal_sim::model::rot::as_to_rad;
+use shaftcal_sim::geocom::SimTheodolite;
+use shaftcal_sim::model::rot::{as_to_rad, rad_to_as};
 use shaftcal_sim::theodolite::{BenchTruth, InstrumentErrors, Mirror, Pentaprism, Sighting};
 
-use crate::config::{BenchConfig, SimConfig};
+use crate::config::{BenchConfig, SimConfig, SimTruth};
 use crate::procedure::bench::{InsAlignment, StationId, Target};
 
 /// Station positions in L, metres (docs/method/bench-layout.md §1.3; z down).
@@ -59,19 +60,11 @@ impl World {
     pub fn new(cfg: &BenchConfig) -> Self {
         let sim = cfg.sim.clone().unwrap_or_default();
         let mut rng = ChaCha8Rng::seed_from_u64(sim.seed);
-        let t = &sim.truth;
-        let a = |v: f64| as_to_rad(v);
-        let truth = BenchTruth {
-            xi_ins: t.ins_misalignment_as.map(a),
-            c2_azimuth: 0.0,
-            t_beta: t.eps_beta_as.map(a),
-            mu_p: [0.0, 0.0],
-            calib: [a(t.calib[0]), a(t.calib[1]), t.calib[2].to_radians()],
-            t_gamma: t.eps_gamma_as.map(a),
-            pitch: t.eps_theta_as.map(a),
-            sigma_xy: a(cfg.fixtures.c1_squareness_as),
-            mu_m: cfg.fixtures.mirror_m_as.map(a),
-        };
+        let truth = bench_truth(
+            &sim.truth,
+            cfg.fixtures.mirror_m_as,
+            cfg.fixtures.c1_squareness_as,
+        );
         let instruments = cfg
             .theodolites
             .keys()
@@ -136,6 +129,18 @@ impl World {
         }
     }
 
+    /// Replace the truth (a controller of `sim serve` changed it); the sightings made from now
+    /// on see it.
+    pub fn set_truth(&mut self, truth: &SimTruth, mirror_m_as: [f64; 2], c1_squareness_as: f64) {
+        let xi = self.truth.xi_ins;
+        let moved_ins = truth.ins_misalignment_as != self.truth.xi_ins.map(rad_to_as);
+        self.truth = bench_truth(truth, mirror_m_as, c1_squareness_as);
+        if !moved_ins {
+            // Keep the INS where the operator's adjustments left it, bit for bit.
+            self.truth.xi_ins = xi;
+        }
+    }
+
     /// The simulated operator takes out the measured INS misalignment, with a realistic residual.
     pub fn adjust_ins(&mut self, measured: InsAlignment) {
         let s = self.operator_sigma;
@@ -149,6 +154,36 @@ impl World {
     pub fn gauss(&mut self, sigma: f64) -> f64 {
         normal(&mut self.rng, sigma)
     }
+}
+
+/// The bench truth of the `[sim.truth]` figures (arcsec; ΔH_z in degrees) and the fixtures.
+fn bench_truth(t: &SimTruth, mirror_m_as: [f64; 2], c1_squareness_as: f64) -> BenchTruth {
+    let a = |v: f64| as_to_rad(v);
+    BenchTruth {
+        xi_ins: t.ins_misalignment_as.map(a),
+        c2_azimuth: 0.0,
+        t_beta: t.eps_beta_as.map(a),
+        mu_p: [0.0, 0.0],
+        calib: [a(t.calib[0]), a(t.calib[1]), t.calib[2].to_radians()],
+        t_gamma: t.eps_gamma_as.map(a),
+        pitch: t.eps_theta_as.map(a),
+        sigma_xy: a(c1_squareness_as),
+        mu_m: mirror_m_as.map(a),
+    }
+}
+
+/// Set a simulated instrument up with the errors of its new set-up and on `sighting`, as the
+/// operator does (the telescope is turned onto the target).
+pub fn apply_set_up(t: &SimTheodolite, errors: &InstrumentErrors, sighting: Option<Sighting>) {
+    t.with(|d| {
+        let cfg = d.config_mut();
+        cfg.errors.circle_zero = errors.circle_zero;
+        cfg.errors.residual_tilt = errors.residual_tilt;
+        cfg.errors.collimation = errors.collimation;
+        cfg.errors.tilt_axis = errors.tilt_axis;
+        cfg.errors.vertical_index = errors.vertical_index;
+        d.set_target(sighting);
+    });
 }
 
 fn draw_instrument(sim: &SimConfig, rng: &mut ChaCha8Rng) -> InstrumentErrors {
