@@ -1,10 +1,22 @@
-//! SocketCAN: the master and a pitch sweep against the simulated drives on `vcan0`.
+//! SocketCAN: the master and a pitch sweep against the simulated drives on `vcan0`, and an
+//! independent CANopen master (Python `python-can` + `canopen`, tests/python/canopen_master.py)
+//! against the drives of `shaftcal sim serve --can socketcan:vcan0`.
 //!
 //! Needs a kernel with CAN and a `vcan0` interface (docs/protocols/socketcan-in-a-vm.md), so the
-//! test is `#[ignore]`d for machines without one; `.ci/run` runs it with `--ignored` in a VM
+//! tests are `#[ignore]`d for machines without one; `.ci/run` runs them with `--ignored` in a VM
 //! that has vcan0.
 
-use std::time::Duration;
+mod python_support;
+
+use std::io::{BufRead, BufReader, Write};
+use std::path::Path;
+use std::process::{Child, ChildStdin, Command, ExitStatus, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use python_support::require_python_module;
+use serde_json::{Value, json};
+use shaftcal::config::BenchConfig;
 
 use shaftcal::can::socketcan::SocketCanBus;
 use shaftcal::canopen::master::{Master, MasterConfig};
@@ -50,4 +62,251 @@ async fn pitch_sweep_on_vcan0() {
         .expect("sweep finished");
     tasks.shutdown();
     sim.abort();
+}
+
+/// An upper bound for anything that must happen (a line, an exit): far above what it takes in
+/// the slowest (emulated) VM, so it only ends a run that would otherwise hang.
+const LONG: Duration = Duration::from_secs(120);
+
+/// The lines a child writes on standard output, read on a thread of their own.
+fn lines_of(out: impl std::io::Read + Send + 'static) -> mpsc::Receiver<String> {
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(out).lines() {
+            let Ok(line) = line else { break };
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    rx
+}
+
+fn next_json(lines: &mpsc::Receiver<String>, who: &str) -> Value {
+    let line = lines
+        .recv_timeout(LONG)
+        .unwrap_or_else(|e| panic!("no line from {who}: {e}"));
+    serde_json::from_str(&line).unwrap_or_else(|e| panic!("{who} wrote {line:?}: {e}"))
+}
+
+/// Waits (bounded) for `child` to exit.
+fn wait_exit(child: &mut Child, who: &str) -> ExitStatus {
+    let end = Instant::now() + LONG;
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        if Instant::now() > end {
+            let _ = child.kill();
+            panic!("{who} did not exit within {LONG:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// `shaftcal sim serve` with its control channel on standard input.
+struct Server {
+    child: Child,
+    stdin: ChildStdin,
+    lines: mpsc::Receiver<String>,
+}
+
+impl Server {
+    /// Sends one control command and returns its (successful) reply.
+    fn command(&mut self, cmd: Value) -> Value {
+        writeln!(self.stdin, "{cmd}").unwrap();
+        self.stdin.flush().unwrap();
+        let reply = next_json(&self.lines, "sim serve");
+        assert_eq!(reply["id"], cmd["id"], "reply {reply} to {cmd}");
+        assert_eq!(reply["ok"], true, "reply {reply} to {cmd}");
+        reply
+    }
+}
+
+/// The Python master, one phase per line (tests/python/canopen_master.py).
+struct Script {
+    child: Child,
+    stdin: ChildStdin,
+    lines: mpsc::Receiver<String>,
+}
+
+impl Script {
+    fn phase(&mut self, name: &str) -> Value {
+        let Ok(line) = self.lines.recv_timeout(LONG) else {
+            let status = wait_exit(&mut self.child, "canopen_master.py");
+            panic!(
+                "canopen_master.py wrote no {name:?} line and ended with {status} (its traceback is above)"
+            );
+        };
+        let v: Value = serde_json::from_str(&line)
+            .unwrap_or_else(|e| panic!("canopen_master.py wrote {line:?}: {e}"));
+        eprintln!("canopen_master.py: {v}");
+        assert_eq!(v["phase"], name, "{v}");
+        v
+    }
+
+    /// Lets the script go on to its next phase.
+    fn go(&mut self) {
+        writeln!(self.stdin, "go").unwrap();
+        self.stdin.flush().unwrap();
+    }
+}
+
+fn u64_of(v: &Value, key: &str) -> u64 {
+    v[key].as_u64().unwrap_or_else(|| panic!("{key} in {v}"))
+}
+
+fn i64_of(v: &Value, key: &str) -> i64 {
+    v[key].as_i64().unwrap_or_else(|| panic!("{key} in {v}"))
+}
+
+/// `python-can` and `canopen` drive node 3 (star pitch) through NMT, SDO (expedited and
+/// segmented), the CiA 402 state machine and a profile-position move, then see an injected drive
+/// fault as an EMCY and the statusword's Fault, an injected heartbeat loss as canopen's heartbeat
+/// wait timing out, and the heartbeat again after `clear`; everything read agrees with the
+/// bench configuration and docs/simulator.md §5.
+#[test]
+#[ignore = "needs a vcan0 interface and Python with python-can and canopen; .ci/run runs it in a VM that has one"]
+fn python_canopen_master_on_vcan0() {
+    require_python_module("can", "python-can");
+    require_python_module("canopen", "canopen");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let config_path = root.join("bench-configs/default.toml");
+    let cfg = BenchConfig::from_file(&config_path).unwrap();
+    let axis = &cfg.axes.star_pitch;
+    // The script talks to node 3.
+    assert_eq!(axis.node_id, 3, "[axes.star_pitch] node_id");
+    let per_rev = f64::from(axis.counts_per_rev) * axis.gear_ratio;
+    let direction = f64::from(axis.direction);
+    let zero = axis.zero_offset_counts as f64;
+    let counts_of = |deg: f64| (direction * deg / 360.0 * per_rev + zero).round() as i64;
+    let deg_of = |counts: i64| direction * (counts as f64 - zero) / per_rev * 360.0;
+    let target = counts_of(12.5);
+
+    let mut child = Command::new(env!("CARGO_BIN_EXE_shaftcal"))
+        .args(["sim", "serve"])
+        .arg(&config_path)
+        .args(["--can", "socketcan:vcan0"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut server = Server {
+        stdin: child.stdin.take().unwrap(),
+        lines: lines_of(child.stdout.take().unwrap()),
+        child,
+    };
+    let endpoints = next_json(&server.lines, "sim serve");
+    assert_eq!(
+        endpoints["can"],
+        json!({"socketcan": "vcan0"}),
+        "{endpoints}"
+    );
+    assert_eq!(endpoints["control"], "stdin", "{endpoints}");
+
+    let mut child = Command::new("python3")
+        .arg(root.join("tests/python/canopen_master.py"))
+        .arg("vcan0")
+        .arg(target.to_string())
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut script = Script {
+        stdin: child.stdin.take().unwrap(),
+        lines: lines_of(child.stdout.take().unwrap()),
+        child,
+    };
+
+    // Phase 1: identification, the state machine and a move.
+    let m = script.phase("move");
+    assert_eq!(m["heartbeat_state"], "PRE-OPERATIONAL", "{m}");
+    assert_eq!(m["nmt_state"], "OPERATIONAL", "{m}");
+    assert_eq!(u64_of(&m, "device_type"), 0x0002_0192, "{m}");
+    let name = "SimGimbal-Star-Pitch";
+    assert_eq!(m["device_name"], name, "{m}");
+    // Segmented upload: the initiate response is 0x41 (segmented, size indicated), then
+    // 7 bytes per segment.
+    assert_eq!(u64_of(&m, "device_name_initiate_scs"), 0x41, "{m}");
+    assert_eq!(
+        u64_of(&m, "device_name_segments"),
+        name.len().div_ceil(7) as u64,
+        "{m}"
+    );
+    assert_eq!(u64_of(&m, "identity_entries"), 4, "{m}");
+    let serial = 0x5100_0000 + u64::from(axis.node_id);
+    assert_eq!(
+        m["identity"],
+        json!([0x0000_05A7, 0x0402_0001, 0x0001_0000, serial]),
+        "{m}"
+    );
+    assert_eq!(u64_of(&m, "statusword_initial"), 0x0640, "{m}");
+    assert_eq!(i64_of(&m, "mode_display"), 1, "{m}");
+    assert_eq!(
+        m["statusword_steps"],
+        json!([0x0631, 0x0633, 0x0637]),
+        "{m}"
+    );
+    assert_eq!(i64_of(&m, "target"), target, "{m}");
+    assert_eq!(u64_of(&m, "statusword_reached") & 0x046F, 0x0427, "{m}");
+    assert_eq!(i64_of(&m, "position_actual"), target, "{m}");
+    assert_eq!(i64_of(&m, "position_demand"), target, "{m}");
+    assert_eq!(u64_of(&m, "statusword_disabled"), 0x0640, "{m}");
+    assert_eq!(i64_of(&m, "position_after_disable"), target, "{m}");
+    assert_eq!(m["emcy_before_fault"], json!([]), "{m}");
+
+    // The simulator's truth: the angle those counts mean on the pitch shaft.
+    let shafts = server.command(json!({"id": 0, "cmd": "shafts"}));
+    let pitch = shafts["star_pitch_deg"].as_f64().unwrap();
+    let want = deg_of(target);
+    assert!((want - 12.5).abs() < 360.0 / per_rev, "{want}");
+    assert!(
+        (pitch - want).abs() < 1e-9,
+        "star_pitch_deg {pitch}, counts {target} mean {want}"
+    );
+
+    // Phase 2: a drive fault, 0x5080, seen as canopen's EMCY and the statusword's Fault.
+    let code = 0x5080;
+    server.command(json!({"id": 1, "cmd": "inject", "node": 3,
+        "fault": {"kind": "drive_fault", "code": code}}));
+    script.go();
+    let f = script.phase("fault");
+    // Error register 0x01 (generic) for a code that is not 0x8xxx; 5 zero bytes of vendor data.
+    assert_eq!(f["emcy"], json!([[code, 0x01, "0000000000"]]), "{f}");
+    assert_eq!(f["emcy_active"], json!([code]), "{f}");
+    assert_eq!(u64_of(&f, "statusword"), 0x0608, "{f}");
+    assert_eq!(u64_of(&f, "error_code"), code, "{f}");
+    assert_eq!(u64_of(&f, "error_register"), 0x01, "{f}");
+
+    // Phase 3: the heartbeat stops; SDO still answers.
+    server.command(json!({"id": 2, "cmd": "inject", "node": 3,
+        "fault": {"kind": "heartbeat_loss"}}));
+    script.go();
+    let h = script.phase("heartbeat_loss");
+    assert_eq!(h["timed_out"], true, "{h}");
+    assert_eq!(u64_of(&h, "statusword"), 0x0608, "{h}");
+
+    // Phase 4: `clear` brings the heartbeat back, the fault stays latched until the master's
+    // fault reset, which sends the EMCY error reset.
+    server.command(json!({"id": 3, "cmd": "clear", "node": 3}));
+    script.go();
+    let c = script.phase("cleared");
+    assert_eq!(c["heartbeat_state"], "OPERATIONAL", "{c}");
+    assert_eq!(u64_of(&c, "statusword_before_reset"), 0x0608, "{c}");
+    assert_eq!(u64_of(&c, "statusword"), 0x0640, "{c}");
+    assert_eq!(c["emcy_after_reset"], json!([[0, 0, "0000000000"]]), "{c}");
+    assert_eq!(c["emcy_active"], json!([]), "{c}");
+    assert_eq!(u64_of(&c, "error_code"), 0, "{c}");
+    assert_eq!(u64_of(&c, "error_register"), 0, "{c}");
+
+    let status = wait_exit(&mut script.child, "canopen_master.py");
+    assert!(status.success(), "canopen_master.py: {status}");
+
+    let kill = Command::new("kill")
+        .arg(server.child.id().to_string())
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let status = wait_exit(&mut server.child, "sim serve");
+    assert!(status.success(), "sim serve after SIGTERM: {status}");
 }
