@@ -414,6 +414,9 @@ pub fn spawn_drives_with_clock(
                 f = rx.recv() => {
                     let Some(f) = f else { return };
                     let now = start.elapsed();
+                    // A change of rate applies before the frame (a burst of frames can keep
+                    // the poll tick waiting).
+                    follow_rate(&clock, &mut rate, &mut nodes, now);
                     for n in &mut nodes {
                         n.handle(now, &f, &mut out);
                     }
@@ -436,13 +439,7 @@ pub fn spawn_drives_with_clock(
                 }
                 _ = interval.tick() => {
                     let now = start.elapsed();
-                    let r = clock.rate();
-                    if r != rate {
-                        rate = r;
-                        for n in &mut nodes {
-                            n.set_rate(r, now);
-                        }
-                    }
+                    follow_rate(&clock, &mut rate, &mut nodes, now);
                     for n in &mut nodes {
                         n.poll(now, &mut out);
                     }
@@ -458,6 +455,17 @@ pub fn spawn_drives_with_clock(
         DriveControl { cmd },
         task,
     )
+}
+
+/// Give the nodes the clock's rate if it changed since `rate`.
+fn follow_rate(clock: &SimClock, rate: &mut f64, nodes: &mut [DriveNode], now: Duration) {
+    let r = clock.rate();
+    if r != *rate {
+        *rate = r;
+        for n in nodes {
+            n.set_rate(r, now);
+        }
+    }
 }
 
 /// A running simulated CAN link on a pseudo-terminal.
@@ -650,6 +658,9 @@ mod tests {
         let (mut link, _control, _task) =
             spawn_drives_with_clock(cfg, shafts.clone(), clock.clone());
         expect(&mut link, 0x703).await;
+        // Paused before the move: nothing moves.
+        clock.set_rate(0.0).unwrap();
+        tokio::time::sleep(Duration::from_millis(5)).await;
         write(&mut link, 0x6060, 0, &[1]).await;
         for cw in [0x06u8, 0x07, 0x0F] {
             write(&mut link, 0x6040, 0, &[cw, 0]).await;
@@ -657,6 +668,9 @@ mod tests {
         write(&mut link, 0x607A, 0, &233_017i32.to_le_bytes()).await;
         write(&mut link, 0x6040, 0, &[0x2F, 0]).await;
         write(&mut link, 0x6040, 0, &[0x3F, 0]).await;
+        tokio::time::sleep(Duration::from_millis(1000)).await;
+        assert_eq!(shafts.snapshot().theta, 0.0, "paused before the move");
+        clock.set_rate(1.0).unwrap();
         tokio::time::sleep(Duration::from_millis(1000)).await;
         clock.set_rate(0.0).unwrap();
         tokio::time::sleep(Duration::from_millis(20)).await;
