@@ -61,11 +61,17 @@ impl Session {
                 Some(d) => d.theodolites[name].path.display().to_string(),
                 None => t.port.clone().unwrap_or_default(),
             };
-            let mut c = Client::open(&port, t.baud, client_options(t)).await.map_err(|e| {
-                format!(
-                    "theodolite {name} on {port}: {e} (check the cable, the port and the baud rate)"
-                )
-            })?;
+            let mut c = Client::open(&port, t.baud, client_options(t))
+                .await
+                .map_err(|e| {
+                    let hint = match crate::geocom::port::Address::parse(&port) {
+                        Ok(crate::geocom::port::Address::Tcp { .. }) => {
+                            "check the serial-device server, its network and its serial settings"
+                        }
+                        _ => "check the cable, the port and the baud rate",
+                    };
+                    format!("theodolite {name} on {port}: {e} ({hint})")
+                })?;
             let info = c
                 .identify()
                 .await

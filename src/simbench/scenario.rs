@@ -60,6 +60,50 @@ impl Scenario {
         Self::parse(&text, &path.display().to_string())
     }
 
+    /// Check that every step names a device of the bench: theodolites by their configured
+    /// names, drives by their node ids (`name` is the file name for messages).
+    pub fn check_devices(
+        &self,
+        name: &str,
+        theodolites: &[&str],
+        nodes: &[u8],
+    ) -> Result<(), ConfigError> {
+        for step in &self.steps {
+            let (theodolite, node) = match &step.command {
+                Command::Inject {
+                    theodolite, node, ..
+                }
+                | Command::Clear { theodolite, node } => (theodolite.as_deref(), *node),
+                Command::Point { theodolite, .. } => (Some(theodolite.as_str()), None),
+                _ => (None, None),
+            };
+            let message = match (theodolite, node) {
+                (Some(t), _) if !theodolites.contains(&t) => Some(format!(
+                    "no theodolite {t:?} on this bench: it has {}",
+                    theodolites.join(", ")
+                )),
+                (_, Some(n)) if !nodes.contains(&n) => Some(format!(
+                    "no drive with node id {n} on this bench: the drives are nodes {}",
+                    nodes
+                        .iter()
+                        .map(u8::to_string)
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )),
+                _ => None,
+            };
+            if let Some(message) = message {
+                return Err(ConfigError::At {
+                    path: name.to_string(),
+                    line: step.line,
+                    column: 1,
+                    message,
+                });
+            }
+        }
+        Ok(())
+    }
+
     /// Check a scenario's text (`name` is the file name for messages).
     pub fn parse(text: &str, name: &str) -> Result<Self, ConfigError> {
         let at = |offset: usize, message: String| {
@@ -200,6 +244,22 @@ every = true
             s.steps[2].command,
             Command::Clear { node: Some(3), .. }
         ));
+    }
+
+    #[test]
+    fn a_step_naming_a_device_the_bench_lacks_is_refused_with_its_line() {
+        let s = Scenario::parse(GOOD, "s.toml").unwrap();
+        assert!(s.check_devices("s.toml", &["T1", "T2"], &[1, 2, 3]).is_ok());
+        let e = s
+            .check_devices("s.toml", &["T2"], &[1, 2, 3])
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("s.toml:15:1: no theodolite \"T1\""), "{e}");
+        let e = s
+            .check_devices("s.toml", &["T1"], &[1, 2])
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("s.toml:9:1: no drive with node id 3"), "{e}");
     }
 
     #[test]
