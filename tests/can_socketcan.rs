@@ -7,16 +7,18 @@
 //! that has vcan0.
 
 mod python_support;
+mod sim_support;
 
-use std::io::{BufRead, BufReader, Write};
+use std::io::Write;
 use std::path::Path;
-use std::process::{Child, ChildStdin, Command, ExitStatus, Stdio};
+use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::mpsc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use python_support::require_python_module;
 use serde_json::{Value, json};
 use shaftcal::config::BenchConfig;
+use sim_support::{LONG, SimServe, lines_of, wait_exit};
 
 use shaftcal::can::socketcan::SocketCanBus;
 use shaftcal::canopen::master::{Master, MasterConfig};
@@ -62,65 +64,6 @@ async fn pitch_sweep_on_vcan0() {
         .expect("sweep finished");
     tasks.shutdown();
     sim.abort();
-}
-
-/// An upper bound for anything that must happen (a line, an exit): far above what it takes in
-/// the slowest (emulated) VM, so it only ends a run that would otherwise hang.
-const LONG: Duration = Duration::from_secs(120);
-
-/// The lines a child writes on standard output, read on a thread of their own.
-fn lines_of(out: impl std::io::Read + Send + 'static) -> mpsc::Receiver<String> {
-    let (tx, rx) = mpsc::channel();
-    std::thread::spawn(move || {
-        for line in BufReader::new(out).lines() {
-            let Ok(line) = line else { break };
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
-    rx
-}
-
-fn next_json(lines: &mpsc::Receiver<String>, who: &str) -> Value {
-    let line = lines
-        .recv_timeout(LONG)
-        .unwrap_or_else(|e| panic!("no line from {who}: {e}"));
-    serde_json::from_str(&line).unwrap_or_else(|e| panic!("{who} wrote {line:?}: {e}"))
-}
-
-/// Waits (bounded) for `child` to exit.
-fn wait_exit(child: &mut Child, who: &str) -> ExitStatus {
-    let end = Instant::now() + LONG;
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            return status;
-        }
-        if Instant::now() > end {
-            let _ = child.kill();
-            panic!("{who} did not exit within {LONG:?}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-/// `shaftcal sim serve` with its control channel on standard input.
-struct Server {
-    child: Child,
-    stdin: ChildStdin,
-    lines: mpsc::Receiver<String>,
-}
-
-impl Server {
-    /// Sends one control command and returns its (successful) reply.
-    fn command(&mut self, cmd: Value) -> Value {
-        writeln!(self.stdin, "{cmd}").unwrap();
-        self.stdin.flush().unwrap();
-        let reply = next_json(&self.lines, "sim serve");
-        assert_eq!(reply["id"], cmd["id"], "reply {reply} to {cmd}");
-        assert_eq!(reply["ok"], true, "reply {reply} to {cmd}");
-        reply
-    }
 }
 
 /// The Python master, one phase per line (tests/python/canopen_master.py).
@@ -183,20 +126,9 @@ fn python_canopen_master_on_vcan0() {
     let deg_of = |counts: i64| direction * (counts as f64 - zero) / per_rev * 360.0;
     let target = counts_of(12.5);
 
-    let mut child = Command::new(env!("CARGO_BIN_EXE_shaftcal"))
-        .args(["sim", "serve"])
-        .arg(&config_path)
-        .args(["--can", "socketcan:vcan0"])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut server = Server {
-        stdin: child.stdin.take().unwrap(),
-        lines: lines_of(child.stdout.take().unwrap()),
-        child,
-    };
-    let endpoints = next_json(&server.lines, "sim serve");
+    let config_arg = config_path.display().to_string();
+    let mut server = SimServe::start(&[&config_arg, "--can", "socketcan:vcan0"], true);
+    let endpoints = server.endpoints.clone();
     assert_eq!(
         endpoints["can"],
         json!({"socketcan": "vcan0"}),
@@ -256,7 +188,7 @@ fn python_canopen_master_on_vcan0() {
     assert_eq!(m["emcy_before_fault"], json!([]), "{m}");
 
     // The simulator's truth: the angle those counts mean on the pitch shaft.
-    let shafts = server.command(json!({"id": 0, "cmd": "shafts"}));
+    let shafts = server.ok(json!({"id": 0, "cmd": "shafts"}));
     let pitch = shafts["star_pitch_deg"].as_f64().unwrap();
     let want = deg_of(target);
     assert!((want - 12.5).abs() < 360.0 / per_rev, "{want}");
@@ -267,7 +199,7 @@ fn python_canopen_master_on_vcan0() {
 
     // Phase 2: a drive fault, 0x5080, seen as canopen's EMCY and the statusword's Fault.
     let code = 0x5080;
-    server.command(json!({"id": 1, "cmd": "inject", "node": 3,
+    server.ok(json!({"id": 1, "cmd": "inject", "node": 3,
         "fault": {"kind": "drive_fault", "code": code}}));
     script.go();
     let f = script.phase("fault");
@@ -279,7 +211,7 @@ fn python_canopen_master_on_vcan0() {
     assert_eq!(u64_of(&f, "error_register"), 0x01, "{f}");
 
     // Phase 3: the heartbeat stops; SDO still answers.
-    server.command(json!({"id": 2, "cmd": "inject", "node": 3,
+    server.ok(json!({"id": 2, "cmd": "inject", "node": 3,
         "fault": {"kind": "heartbeat_loss"}}));
     script.go();
     let h = script.phase("heartbeat_loss");
@@ -288,7 +220,7 @@ fn python_canopen_master_on_vcan0() {
 
     // Phase 4: `clear` brings the heartbeat back, the fault stays latched until the master's
     // fault reset, which sends the EMCY error reset.
-    server.command(json!({"id": 3, "cmd": "clear", "node": 3}));
+    server.ok(json!({"id": 3, "cmd": "clear", "node": 3}));
     script.go();
     let c = script.phase("cleared");
     assert_eq!(c["heartbeat_state"], "OPERATIONAL", "{c}");
@@ -302,11 +234,6 @@ fn python_canopen_master_on_vcan0() {
     let status = wait_exit(&mut script.child, "canopen_master.py");
     assert!(status.success(), "canopen_master.py: {status}");
 
-    let kill = Command::new("kill")
-        .arg(server.child.id().to_string())
-        .status()
-        .unwrap();
-    assert!(kill.success());
-    let status = wait_exit(&mut server.child, "sim serve");
+    let status = server.signal("TERM");
     assert!(status.success(), "sim serve after SIGTERM: {status}");
 }

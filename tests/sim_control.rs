@@ -3,14 +3,15 @@
 //! does on the wire (raw GeoCOM lines over TCP, raw CAN frames through the SLCAN adapter), and
 //! every refused command checked to change nothing.
 
-use std::io::{BufRead, BufReader, Write};
+mod sim_support;
+
 use std::path::{Path, PathBuf};
-use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 use shaftcal::can::slcan::{Bitrate, SlcanBus};
 use shaftcal::can::{CanBus, CanRx, CanTx, Frame};
+use sim_support::SimServe;
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader as AsyncBufReader};
 use tokio::net::TcpStream;
 
@@ -18,61 +19,27 @@ fn config() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("bench-configs/default.toml")
 }
 
-/// A running `sim serve` with standard input as its control channel.
-struct Sim {
-    child: Child,
-    stdin: Option<ChildStdin>,
-    stdout: BufReader<ChildStdout>,
-    endpoints: Value,
-}
+/// A running `sim serve` with standard input as its control channel and TCP theodolites.
+struct Sim(SimServe);
 
 impl Sim {
     fn start(extra: &[&str]) -> Sim {
         let cfg = config();
-        let mut args = vec![
-            "sim",
-            "serve",
-            cfg.to_str().unwrap(),
-            "--tcp",
-            "127.0.0.1:0",
-        ];
+        let mut args = vec![cfg.to_str().unwrap(), "--tcp", "127.0.0.1:0"];
         args.extend_from_slice(extra);
-        let mut child = Command::new(env!("CARGO_BIN_EXE_shaftcal"))
-            .args(&args)
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .unwrap();
-        let stdin = child.stdin.take();
-        let mut stdout = BufReader::new(child.stdout.take().unwrap());
-        let mut line = String::new();
-        stdout.read_line(&mut line).unwrap();
-        let endpoints: Value = serde_json::from_str(&line).expect("the endpoints line");
-        Sim {
-            child,
-            stdin,
-            stdout,
-            endpoints,
-        }
+        Sim(SimServe::start(&args, true))
     }
 
-    /// Send one command, return its reply.
+    fn endpoints(&self) -> &Value {
+        &self.0.endpoints
+    }
+
     fn cmd(&mut self, c: Value) -> Value {
-        let stdin = self.stdin.as_mut().unwrap();
-        writeln!(stdin, "{c}").unwrap();
-        stdin.flush().unwrap();
-        let mut line = String::new();
-        self.stdout.read_line(&mut line).unwrap();
-        let reply: Value = serde_json::from_str(&line).unwrap_or_else(|e| panic!("{e}: {line}"));
-        assert_eq!(reply["id"], c.get("id").cloned().unwrap_or(Value::Null));
-        reply
+        self.0.cmd(c)
     }
 
     fn ok(&mut self, c: Value) -> Value {
-        let r = self.cmd(c.clone());
-        assert_eq!(r["ok"], true, "{c} → {r}");
-        r
+        self.0.ok(c)
     }
 
     fn refused(&mut self, c: Value, why: &str) {
@@ -83,38 +50,19 @@ impl Sim {
     }
 
     fn tcp(&self, name: &str) -> String {
-        self.endpoints["tcp"][name].as_str().unwrap().to_string()
+        self.endpoints()["tcp"][name].as_str().unwrap().to_string()
     }
 
     fn slcan(&self) -> String {
-        self.endpoints["can"]["slcan"].as_str().unwrap().to_string()
+        self.endpoints()["can"]["slcan"]
+            .as_str()
+            .unwrap()
+            .to_string()
     }
 
-    /// SIGTERM, and the exit status within 20 s.
-    fn terminate(mut self) -> std::process::ExitStatus {
-        let pid = self.child.id().to_string();
-        assert!(
-            Command::new("kill")
-                .args(["-TERM", &pid])
-                .status()
-                .unwrap()
-                .success()
-        );
-        wait_exit(&mut self.child)
-    }
-}
-
-fn wait_exit(child: &mut Child) -> std::process::ExitStatus {
-    let until = Instant::now() + Duration::from_secs(20);
-    loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            return s;
-        }
-        if Instant::now() > until {
-            let _ = child.kill();
-            panic!("sim serve did not end within 20 s of SIGTERM");
-        }
-        std::thread::sleep(Duration::from_millis(20));
+    /// SIGTERM, and the exit status.
+    fn terminate(self) -> std::process::ExitStatus {
+        self.0.signal("TERM")
     }
 }
 
@@ -594,7 +542,7 @@ node = 3
             }
             (lines, gap)
         });
-        assert!(sim.endpoints["seed"].as_u64().is_some());
+        assert!(sim.endpoints()["seed"].as_u64().is_some());
         assert!(sim.terminate().success());
         (lines, gap)
     };
@@ -665,24 +613,15 @@ fn a_control_socket_serves_with_standard_input_closed() {
     let dir = tempfile::tempdir().unwrap();
     let sock = dir.path().join("control.sock");
     let cfg = config();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_shaftcal"))
-        .args([
-            "sim",
-            "serve",
+    let sim = SimServe::start(
+        &[
             cfg.to_str().unwrap(),
             "--control-socket",
             sock.to_str().unwrap(),
-        ])
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let endpoints: Value = serde_json::from_str(&line).unwrap();
+        ],
+        false,
+    );
+    let endpoints = sim.endpoints.clone();
     assert_eq!(endpoints["control"], sock.to_str().unwrap());
     rt().block_on(async {
         let s = tokio::net::UnixStream::connect(&sock).await.unwrap();
@@ -703,14 +642,6 @@ fn a_control_socket_serves_with_standard_input_closed() {
         let r: Value = serde_json::from_str(&l).unwrap();
         assert_eq!((r["id"].clone(), r["ok"].clone()), (json!(2), json!(false)));
     });
-    let pid = child.id().to_string();
-    assert!(
-        Command::new("kill")
-            .args(["-INT", &pid])
-            .status()
-            .unwrap()
-            .success()
-    );
-    assert!(wait_exit(&mut child).success());
+    assert!(sim.signal("INT").success());
     assert!(!sock.exists(), "the socket is removed at the end");
 }

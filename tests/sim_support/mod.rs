@@ -1,0 +1,125 @@
+//! `shaftcal sim serve` as the tests start it: the child process, its endpoints line, its
+//! control channel on standard input, and a bounded wait for its end.
+
+#![allow(dead_code)] // each test binary uses a part
+
+use std::io::{BufRead, BufReader, Write};
+use std::process::{Child, ChildStdin, Command, ExitStatus, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+/// An upper bound for anything that must happen (a line, an exit): far above what it takes in
+/// the slowest (emulated) VM, so it only ends a run that would otherwise hang.
+pub const LONG: Duration = Duration::from_secs(120);
+
+/// The lines a child writes, read on a thread of their own.
+pub fn lines_of(out: impl std::io::Read + Send + 'static) -> mpsc::Receiver<String> {
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(out).lines() {
+            let Ok(line) = line else { break };
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    rx
+}
+
+/// The next line of `lines` as JSON.
+pub fn next_json(lines: &mpsc::Receiver<String>, who: &str) -> Value {
+    let line = lines
+        .recv_timeout(LONG)
+        .unwrap_or_else(|e| panic!("no line from {who}: {e}"));
+    serde_json::from_str(&line).unwrap_or_else(|e| panic!("{who} wrote {line:?}: {e}"))
+}
+
+/// Waits (bounded) for `child` to exit.
+pub fn wait_exit(child: &mut Child, who: &str) -> ExitStatus {
+    let end = Instant::now() + LONG;
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        if Instant::now() > end {
+            let _ = child.kill();
+            panic!("{who} did not exit within {LONG:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// A running `shaftcal sim serve`.
+pub struct SimServe {
+    /// The process.
+    pub child: Child,
+    stdin: Option<ChildStdin>,
+    lines: mpsc::Receiver<String>,
+    /// Its first line: every endpoint.
+    pub endpoints: Value,
+}
+
+impl SimServe {
+    /// `shaftcal sim serve ARGS`, standard input piped (its control channel unless ARGS name a
+    /// control socket) or closed, standard error inherited.
+    pub fn start(args: &[&str], stdin_open: bool) -> SimServe {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_shaftcal"))
+            .args(["sim", "serve"])
+            .args(args)
+            .stdin(if stdin_open {
+                Stdio::piped()
+            } else {
+                Stdio::null()
+            })
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap();
+        let stdin = child.stdin.take();
+        let lines = lines_of(child.stdout.take().unwrap());
+        let endpoints = next_json(&lines, "sim serve");
+        SimServe {
+            child,
+            stdin,
+            lines,
+            endpoints,
+        }
+    }
+
+    /// Sends one control command on standard input and returns its reply (whose id it checks).
+    pub fn cmd(&mut self, c: Value) -> Value {
+        let stdin = self
+            .stdin
+            .as_mut()
+            .expect("standard input is the control channel");
+        writeln!(stdin, "{c}").unwrap();
+        stdin.flush().unwrap();
+        let reply = next_json(&self.lines, "sim serve");
+        assert_eq!(
+            reply["id"],
+            c.get("id").cloned().unwrap_or(Value::Null),
+            "reply {reply} to {c}"
+        );
+        reply
+    }
+
+    /// [`cmd`](Self::cmd), which must succeed.
+    pub fn ok(&mut self, c: Value) -> Value {
+        let r = self.cmd(c.clone());
+        assert_eq!(r["ok"], true, "{c} → {r}");
+        r
+    }
+
+    /// Sends `signal` (`TERM`, `INT`) and returns the exit status (bounded wait).
+    pub fn signal(mut self, signal: &str) -> ExitStatus {
+        let pid = self.child.id().to_string();
+        let sent = Command::new("kill")
+            .args([&format!("-{signal}"), &pid])
+            .status()
+            .unwrap();
+        assert!(sent.success(), "kill -{signal} {pid}");
+        wait_exit(&mut self.child, "sim serve")
+    }
+}
