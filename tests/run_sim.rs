@@ -579,3 +579,84 @@ fn a_killed_runs_recovered_log_is_analysed_for_what_it_measured() {
         r["evaluation"]
     );
 }
+
+/// A host stall (the whole process stopped for 1.5 s, as a swapping or debugged machine does,
+/// here with SIGSTOP/SIGCONT in the INS azimuth sweep) is detected by the CANopen master's
+/// watchdog and recorded in the run's log as a warning with how late it woke; the heartbeats that
+/// waited meanwhile are judged only after they are read, so no drive is declared lost, and the
+/// run goes on to its verdict.
+#[test]
+fn a_host_stall_is_recorded_and_loses_no_drive() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("default.toml");
+    std::fs::write(&cfg, default_config()).unwrap();
+    let mut child = Command::new(bin())
+        .args([
+            "run",
+            cfg.to_str().unwrap(),
+            "--out",
+            tmp.path().to_str().unwrap(),
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stderr = BufReader::new(child.stderr.take().unwrap());
+    let mut seen = Vec::new();
+    for line in (&mut stderr).lines() {
+        let line = line.unwrap();
+        seen.push(line.clone());
+        if line.starts_with("step: 6 INS azimuth shaft") {
+            break;
+        }
+    }
+    assert!(seen.last().unwrap().starts_with("step: 6"), "{seen:?}");
+    let rest = std::thread::spawn(move || stderr.lines().map_while(Result::ok).collect::<Vec<_>>());
+    let pid = child.id().to_string();
+    let kill = |sig: &str| {
+        assert!(
+            Command::new("kill")
+                .args([sig, &pid])
+                .status()
+                .unwrap()
+                .success()
+        );
+    };
+    kill("-STOP");
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    kill("-CONT");
+    let out = child.wait_with_output().unwrap();
+    seen.extend(rest.join().unwrap());
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let all = format!("{stdout}\n{}", seen.join("\n"));
+    let dir = run_folder(&stdout);
+    let logs = shaftcal::record::read_messages(dir.join("run.mcap"), "/log").unwrap();
+    let stalls: Vec<f64> = logs
+        .iter()
+        .filter(|m| {
+            m.payload["message"]
+                .as_str()
+                .unwrap_or_default()
+                .contains("host stall")
+        })
+        .map(|m| {
+            assert_eq!(m.payload["level"], 3, "a warning: {}", m.payload);
+            // "host stall: this process was not scheduled late_ms=1501.2"
+            let text = m.payload["message"].as_str().unwrap_or_default();
+            text.split_once("late_ms=")
+                .and_then(|(_, v)| v.split_whitespace().next()?.parse::<f64>().ok())
+                .unwrap_or_else(|| panic!("no late_ms in {text:?}"))
+        })
+        .collect();
+    assert!(
+        stalls.iter().any(|&l| l >= 1000.0),
+        "no host stall of ≥ 1 s in /log: {stalls:?}\n{all}"
+    );
+    assert!(
+        !all.contains("heartbeat lost"),
+        "a drive was declared lost: {all}"
+    );
+    assert_eq!(out.status.code(), Some(0), "{all}");
+    assert_eq!(report(&dir)["verdict"], "PASS");
+}

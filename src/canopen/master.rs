@@ -397,6 +397,45 @@ impl Inner {
         true
     }
 
+    /// If the watchdog's tick is overdue by [`HOST_STALL`] or more, report the host stall and
+    /// count it against no node's heartbeat; then set the next tick.
+    fn notice_stall(&self, tick: &mut Instant) {
+        let now = Instant::now();
+        if now < *tick {
+            return;
+        }
+        let late = now - *tick;
+        if late >= HOST_STALL {
+            tracing::warn!(
+                late_ms = late.as_secs_f64() * 1e3,
+                "host stall: this process was not scheduled"
+            );
+            self.event(MasterEvent::HostStall {
+                time: self.now(),
+                late,
+            });
+            // Nothing was observed meanwhile (the drives of an in-process simulated bench did
+            // not even run): no heartbeat verdict on the stalled time.
+            self.excuse_stall(late);
+        }
+        *tick = now + STALL_TICK;
+    }
+
+    /// Count a host stall of `late` against no node's heartbeat.
+    fn excuse_stall(&self, late: Duration) {
+        for slot in self
+            .nodes
+            .read()
+            .unwrap_or_else(PoisonError::into_inner)
+            .values()
+        {
+            slot.heartbeat
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .excuse(late);
+        }
+    }
+
     /// The earliest heartbeat deadline of any node.
     fn next_deadline(&self) -> Option<Duration> {
         self.nodes
@@ -506,21 +545,7 @@ impl Master {
         let dispatcher = tokio::spawn(async move {
             let mut tick = Instant::now() + STALL_TICK;
             loop {
-                let now = Instant::now();
-                if now >= tick {
-                    let late = now - tick;
-                    if late >= HOST_STALL {
-                        tracing::warn!(
-                            late_ms = late.as_secs_f64() * 1e3,
-                            "host stall: this process was not scheduled"
-                        );
-                        d.event(MasterEvent::HostStall {
-                            time: d.now(),
-                            late,
-                        });
-                    }
-                    tick = now + STALL_TICK;
-                }
+                d.notice_stall(&mut tick);
                 let wake = d.next_deadline().map_or(tick, |n| (d.start + n).min(tick));
                 tokio::select! {
                     biased;
@@ -537,6 +562,9 @@ impl Master {
                                 break;
                             }
                         }
+                        // A stall ends here too (the wake-up itself was late): notice it before
+                        // any heartbeat is judged.
+                        d.notice_stall(&mut tick);
                         d.watchdog_poll();
                         if !open {
                             break;

@@ -181,6 +181,16 @@ impl HeartbeatConsumer {
         }
     }
 
+    /// This host was not scheduled for `stall` (a host stall the caller detected): it could not
+    /// observe the node meanwhile, so the time since the last heartbeat is counted without the
+    /// stall. A node that really went silent is still found, `stall` later. A node already timed
+    /// out stays so.
+    pub fn excuse(&mut self, stall: Duration) {
+        if let (Some(last), false) = (self.last, self.timed_out) {
+            self.last = Some(last + stall);
+        }
+    }
+
     /// Check for a timeout.
     pub fn poll(&mut self, now: Duration) -> Option<HeartbeatEvent> {
         let deadline = self.deadline()?;
@@ -202,6 +212,24 @@ mod tests {
         Some(n) => n,
         None => unreachable!(),
     };
+
+    #[test]
+    fn a_host_stall_is_not_counted_against_the_node() {
+        let ms = Duration::from_millis;
+        let mut hb = HeartbeatConsumer::new(ms(300));
+        hb.on_heartbeat(ms(0), NmtState::Operational);
+        // The host stalled from 100 ms to 1.2 s and noticed it 1 s late.
+        hb.excuse(ms(1000));
+        assert_eq!(hb.poll(ms(1200)), None, "no verdict on the stalled time");
+        assert_eq!(
+            hb.poll(ms(1300)),
+            Some(HeartbeatEvent::Timeout),
+            "silent since"
+        );
+        hb.excuse(ms(1000));
+        assert!(hb.is_timed_out(), "a timed-out node stays timed out");
+        assert_eq!(hb.deadline(), None);
+    }
 
     #[test]
     fn nmt_frames_byte_exact() {
