@@ -747,6 +747,29 @@ mod tests {
         }
     }
 
+    proptest::proptest! {
+        /// Any line, however damaged, gets a request or a refusal, never a panic; a refusal
+        /// of a line that is an object keeps its id.
+        #[test]
+        fn any_line_is_parsed_or_refused(line in ".{0,200}") {
+            let _ = parse(&line);
+        }
+
+        #[test]
+        fn damaged_commands_are_refused_with_their_id(
+            cut in 0usize..80,
+            junk in "[ -~]{0,12}",
+        ) {
+            let good = r#"{"id":42,"cmd":"inject","node":3,"fault":{"kind":"sdo_abort","code":1},"after":2}"#;
+            let line = format!("{}{junk}", &good[..cut.min(good.len())]);
+            if let Some(Err((id, _))) = parse(&line)
+                && serde_json::from_str::<Value>(&line).is_ok_and(|v| v.is_object())
+            {
+                proptest::prop_assert_eq!(id, json!(42));
+            }
+        }
+    }
+
     #[test]
     fn drive_fault_names_round_trip() {
         for f in [

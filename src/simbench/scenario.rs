@@ -262,6 +262,19 @@ every = true
         assert!(e.starts_with("s.toml:9:1: no drive with node id 3"), "{e}");
     }
 
+    proptest::proptest! {
+        /// Any text is a scenario or a refusal with a position inside the text, never a panic.
+        #[test]
+        fn any_text_is_read_or_refused_with_a_position(text in "(\\[\\[step\\]\\]\n|at_s = [-0-9.e]{1,6}\n|cmd = \"[a-z_]{0,8}\"\n|node = [0-9]{1,3}\n|fault = \\{ kind = \"[a-z_]{0,16}\" \\}\n|.{0,20}\n){0,12}") {
+            if let Err(e) = Scenario::parse(&text, "s.toml") {
+                let lines = text.lines().count().max(1);
+                if let ConfigError::At { line, .. } = e {
+                    proptest::prop_assert!(line <= lines + 1, "line {} of {}", line, lines);
+                }
+            }
+        }
+    }
+
     #[test]
     fn a_bad_step_is_refused_with_its_position() {
         for (text, line, why) in [
