@@ -169,29 +169,30 @@ fn default_unit_passes_and_its_log_reanalyses_identically() {
 
 /// Start a run, wait for the INS azimuth sweep, send `signals` (one after the other, 30 ms
 /// apart) and check that it ends ABORTED with every axis parked and disabled.
-fn signalled_during_a_sweep(signals: &[&str]) {
-    signalled(signals, false);
-}
-
-/// As [`signalled_during_a_sweep`]; with `console_gone` nobody reads the run's standard output
-/// and error any more when the signal arrives (a terminal closed: what SIGHUP means).
-fn signalled(signals: &[&str], console_gone: bool) {
-    let tmp = tempfile::tempdir().unwrap();
-    let cfg = tmp.path().join("default.toml");
+/// Start a default run with its folder under `root` and wait for the INS azimuth sweep to start
+/// (the plain step lines on standard error). Returns the child, the rest of its standard error
+/// and the lines seen so far.
+fn run_until_the_ins_sweep(
+    root: &Path,
+) -> (
+    std::process::Child,
+    BufReader<std::process::ChildStderr>,
+    Vec<String>,
+) {
+    let cfg = root.join("default.toml");
     std::fs::write(&cfg, default_config()).unwrap();
     let mut child = Command::new(bin())
         .args([
             "run",
             cfg.to_str().unwrap(),
             "--out",
-            tmp.path().to_str().unwrap(),
+            root.to_str().unwrap(),
         ])
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // Wait for the INS azimuth sweep to start (the plain step lines on standard error).
     let mut stderr = BufReader::new(child.stderr.take().unwrap());
     let mut seen = Vec::new();
     for line in (&mut stderr).lines() {
@@ -202,6 +203,18 @@ fn signalled(signals: &[&str], console_gone: bool) {
         }
     }
     assert!(seen.last().unwrap().starts_with("step: 6"), "{seen:?}");
+    (child, stderr, seen)
+}
+
+fn signalled_during_a_sweep(signals: &[&str]) {
+    signalled(signals, false);
+}
+
+/// As [`signalled_during_a_sweep`]; with `console_gone` nobody reads the run's standard output
+/// and error any more when the signal arrives (a terminal closed: what SIGHUP means).
+fn signalled(signals: &[&str], console_gone: bool) {
+    let tmp = tempfile::tempdir().unwrap();
+    let (mut child, stderr, mut seen) = run_until_the_ins_sweep(tmp.path());
     // Keep reading standard error so the child never blocks on a full pipe, and so a failure
     // shows what it said; or close it, and standard output with it.
     let rest = if console_gone {
@@ -588,30 +601,7 @@ fn a_killed_runs_recovered_log_is_analysed_for_what_it_measured() {
 #[test]
 fn a_host_stall_is_recorded_and_loses_no_drive() {
     let tmp = tempfile::tempdir().unwrap();
-    let cfg = tmp.path().join("default.toml");
-    std::fs::write(&cfg, default_config()).unwrap();
-    let mut child = Command::new(bin())
-        .args([
-            "run",
-            cfg.to_str().unwrap(),
-            "--out",
-            tmp.path().to_str().unwrap(),
-        ])
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut stderr = BufReader::new(child.stderr.take().unwrap());
-    let mut seen = Vec::new();
-    for line in (&mut stderr).lines() {
-        let line = line.unwrap();
-        seen.push(line.clone());
-        if line.starts_with("step: 6 INS azimuth shaft") {
-            break;
-        }
-    }
-    assert!(seen.last().unwrap().starts_with("step: 6"), "{seen:?}");
+    let (child, stderr, mut seen) = run_until_the_ins_sweep(tmp.path());
     let rest = std::thread::spawn(move || stderr.lines().map_while(Result::ok).collect::<Vec<_>>());
     let pid = child.id().to_string();
     let kill = |sig: &str| {
