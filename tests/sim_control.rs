@@ -609,6 +609,28 @@ fn sigterm_ends_it_with_standard_input_still_open() {
 }
 
 #[test]
+fn a_control_socket_path_that_holds_a_file_is_refused_and_the_file_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let precious = dir.path().join("report.json");
+    std::fs::write(&precious, "{}").unwrap();
+    let cfg = config();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_shaftcal"))
+        .args(["sim", "serve", cfg.to_str().unwrap(), "--control-socket"])
+        .arg(&precious)
+        .stdin(std::process::Stdio::null())
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("not a socket"), "{err}");
+    assert_eq!(
+        std::fs::read_to_string(&precious).unwrap(),
+        "{}",
+        "the file is kept"
+    );
+}
+
+#[test]
 fn a_control_socket_serves_with_standard_input_closed() {
     let dir = tempfile::tempdir().unwrap();
     let sock = dir.path().join("control.sock");

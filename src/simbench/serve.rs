@@ -190,7 +190,10 @@ pub async fn run(mut cfg: BenchConfig, opts: ServeOptions) -> Result<(), ServeEr
     let (tx, mut rx) = mpsc::channel::<Input>(64);
     let control_name = match &opts.control_socket {
         Some(path) => {
-            let _ = std::fs::remove_file(path);
+            remove_stale_socket(path).map_err(|source| ServeError::Socket {
+                path: path.clone(),
+                source,
+            })?;
             let listener =
                 tokio::net::UnixListener::bind(path).map_err(|source| ServeError::Socket {
                     path: path.clone(),
@@ -306,7 +309,7 @@ pub async fn run(mut cfg: BenchConfig, opts: ServeOptions) -> Result<(), ServeEr
     }
     controller.into_devices().stop();
     if let Some(path) = &opts.control_socket {
-        let _ = std::fs::remove_file(path);
+        let _ = remove_stale_socket(path);
     }
     if let Some(l) = log {
         let path = l.path.clone();
@@ -317,6 +320,21 @@ pub async fn run(mut cfg: BenchConfig, opts: ServeOptions) -> Result<(), ServeEr
             .map_err(|source| ServeError::Record { path, source })?;
     }
     Ok(())
+}
+
+/// Remove a socket left at `path` by an earlier server (bind would fail on it); anything else
+/// there is not ours to delete and is refused.
+fn remove_stale_socket(path: &std::path::Path) -> std::io::Result<()> {
+    use std::os::unix::fs::FileTypeExt as _;
+    match std::fs::symlink_metadata(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(e),
+        Ok(m) if m.file_type().is_socket() => std::fs::remove_file(path),
+        Ok(_) => Err(std::io::Error::new(
+            std::io::ErrorKind::AlreadyExists,
+            "a file that is not a socket is there; name a new path",
+        )),
+    }
 }
 
 fn cmd_name(c: &control::Command) -> String {
