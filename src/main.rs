@@ -55,21 +55,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             seed,
         }) => {
             let cfg = shaftcal::config::BenchConfig::from_file(&config)?;
-            let scenario = match scenario {
-                Some(p) => {
-                    let s = shaftcal::simbench::scenario::Scenario::from_file(&p)?;
-                    let names: Vec<&str> = cfg.theodolites.keys().map(String::as_str).collect();
-                    let a = &cfg.axes;
-                    let nodes = [
-                        a.ins_azimuth.node_id,
-                        a.star_azimuth.node_id,
-                        a.star_pitch.node_id,
-                    ];
-                    s.check_devices(&p.display().to_string(), &names, &nodes)?;
-                    Some(s)
-                }
-                None => None,
-            };
+            let scenario = scenario
+                .map(|p| shaftcal::simbench::scenario::Scenario::load_for(&p, &cfg))
+                .transpose()?;
             let opts = shaftcal::simbench::serve::ServeOptions {
                 devices: shaftcal::simbench::devices::DeviceOptions {
                     tcp,

@@ -42,8 +42,19 @@ impl Default for SimClock {
 
 /// A rate the clock cannot run at.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
-#[error("a time rate must be a finite number from 0 (paused) to 1000, not {0}")]
+#[error(
+    "a time rate must be a finite number from 0 (paused) to 1000, not {0}: use 0 to pause, 1 for the configured speed"
+)]
 pub struct BadRate(pub f64);
+
+/// Whether the clock can run at `rate`: finite, from 0 (paused) to 1000.
+pub fn check_rate(rate: f64) -> Result<(), BadRate> {
+    if rate.is_finite() && (0.0..=1000.0).contains(&rate) {
+        Ok(())
+    } else {
+        Err(BadRate(rate))
+    }
+}
 
 impl SimClock {
     /// A clock at simulated time zero now, running at rate 1. Must be called inside a tokio
@@ -85,9 +96,7 @@ impl SimClock {
 
     /// Run at `rate` from now on (0 pauses).
     pub fn set_rate(&self, rate: f64) -> Result<(), BadRate> {
-        if !rate.is_finite() || !(0.0..=1000.0).contains(&rate) {
-            return Err(BadRate(rate));
-        }
+        check_rate(rate)?;
         {
             let mut s = self.seg.lock().unwrap_or_else(PoisonError::into_inner);
             let now = Instant::now();

@@ -181,7 +181,7 @@ pub enum ControlError {
     #[error("name the device: either \"theodolite\" or \"node\", not both")]
     WhichDevice,
     /// A fault that does not fit the device.
-    #[error("bad fault for {device}: {why}")]
+    #[error("{device}: bad fault: {why}")]
     BadFault {
         /// The device.
         device: String,
@@ -263,7 +263,6 @@ pub struct FaultEvent {
 /// Carries out control commands on a running simulated bench.
 pub struct Controller {
     devices: SimDevices,
-    theodolites: BTreeMap<String, SimTheodolite>,
     nodes: Vec<u8>,
     truth: SimTruth,
     mirror_m_as: [f64; 2],
@@ -277,14 +276,13 @@ impl Controller {
     /// A controller for `devices`, started from `cfg`; `endpoints` is what `status` reports.
     pub fn new(cfg: &BenchConfig, devices: SimDevices, endpoints: Value) -> Self {
         let sim = cfg.sim.clone().unwrap_or_default();
-        let a = &cfg.axes;
         Self {
-            theodolites: devices.instruments(),
-            nodes: vec![
-                a.ins_azimuth.node_id,
-                a.star_azimuth.node_id,
-                a.star_pitch.node_id,
-            ],
+            nodes: cfg
+                .axes
+                .iter()
+                .into_iter()
+                .map(|(_, a)| a.node_id)
+                .collect(),
             devices,
             truth: sim.truth,
             mirror_m_as: cfg.fixtures.mirror_m_as,
@@ -305,12 +303,22 @@ impl Controller {
         self.devices
     }
 
+    fn theodolites(&self) -> impl Iterator<Item = (&String, &SimTheodolite)> {
+        self.devices
+            .theodolites
+            .iter()
+            .map(|(name, pty)| (name, &pty.theodolite))
+    }
+
     fn theodolite(&self, name: &str) -> Result<&SimTheodolite, ControlError> {
-        self.theodolites
+        self.devices
+            .theodolites
             .get(name)
+            .map(|pty| &pty.theodolite)
             .ok_or_else(|| ControlError::UnknownTheodolite {
                 name: name.to_string(),
                 known: self
+                    .devices
                     .theodolites
                     .keys()
                     .cloned()
@@ -419,7 +427,15 @@ impl Controller {
                     }
                     (None, Some(n)) => {
                         let n = self.node(*n)?;
-                        let pending = self.drive_pending(Some(n)).await;
+                        let pending = self
+                            .devices
+                            .can
+                            .control
+                            .pending()
+                            .await
+                            .iter()
+                            .filter(|p| p.node == n)
+                            .count();
                         if !self.devices.can.control.clear(Some(n)).await {
                             return Err(ControlError::DrivesGone);
                         }
@@ -427,12 +443,13 @@ impl Controller {
                         events.push(cleared_event(format!("node {n}")));
                     }
                     (None, None) => {
-                        for (name, t) in &self.theodolites {
+                        for (name, t) in self.theodolites() {
                             cleared.insert(format!("theodolite {name}"), t.clear_faults().into());
                         }
-                        for n in self.nodes.clone() {
-                            let pending = self.drive_pending(Some(n)).await;
-                            cleared.insert(format!("node {n}"), pending.into());
+                        let pending = self.devices.can.control.pending().await;
+                        for n in &self.nodes {
+                            let k = pending.iter().filter(|p| p.node == *n).count();
+                            cleared.insert(format!("node {n}"), k.into());
                         }
                         if !self.devices.can.control.clear(None).await {
                             return Err(ControlError::DrivesGone);
@@ -474,20 +491,9 @@ impl Controller {
         }))
     }
 
-    async fn drive_pending(&self, node: Option<u8>) -> usize {
-        self.devices
-            .can
-            .control
-            .pending()
-            .await
-            .iter()
-            .filter(|p| node.is_none_or(|n| n == p.node))
-            .count()
-    }
-
     async fn status(&self) -> Map<String, Value> {
         let mut t = Map::new();
-        for (name, th) in &self.theodolites {
+        for (name, th) in self.theodolites() {
             let faults = th.with(|d| serde_json::to_value(&d.config().faults).unwrap_or_default());
             let lines = th.with(|d| d.lines());
             t.insert(
@@ -532,6 +538,7 @@ impl Controller {
         truth.insert("mirror_m_as".into(), json!(self.mirror_m_as));
         truth.insert("c1_squareness_as".into(), json!(self.c1_squareness_as));
         let aims: Map<String, Value> = self
+            .devices
             .theodolites
             .keys()
             .map(|name| {
@@ -589,7 +596,7 @@ impl Controller {
         let mut w = self.world();
         w.set_truth(&self.truth, mirror, square);
         for (name, aim) in &self.aims {
-            if let (Some(t), Some(target)) = (self.theodolites.get(name), aim.target) {
+            if let (Ok(t), Some(target)) = (self.theodolite(name), aim.target) {
                 let s = w.sighting(aim.station, target);
                 t.with(|d| d.set_target_keep_pointing(Some(s)));
             }
@@ -605,21 +612,9 @@ impl Controller {
         after: u64,
         every: bool,
     ) -> Result<FaultEvent, ControlError> {
-        match (theodolite, node) {
-            (Some(name), None) => {
+        match parse_fault(theodolite, node, fault, every)? {
+            ParsedFault::Theodolite(name, f) => {
                 let t = self.theodolite(name)?;
-                let device = format!("theodolite {name}");
-                let f: TheodoliteFault =
-                    serde_json::from_value(fault.clone()).map_err(|e| ControlError::BadFault {
-                        device: device.clone(),
-                        why: format!(
-                            "{e} (kinds: no_reply, garbage, split, concatenate, late, wrong_tr_id, corrupt_crc, return_code, com_code, incomplete, disconnect)"
-                        ),
-                    })?;
-                check_theodolite_fault(&f).map_err(|why| ControlError::BadFault {
-                    device: device.clone(),
-                    why,
-                })?;
                 let n = t.with(|d| d.lines()) + after + 1;
                 let trigger = if every {
                     Trigger::From { n }
@@ -632,27 +627,13 @@ impl Controller {
                 });
                 Ok(FaultEvent {
                     event: "injected",
-                    device,
+                    device: format!("theodolite {name}"),
                     fault: serde_json::to_value(&f).unwrap_or_default(),
                     detail: json!({ "on_request_line": n, "every": every }),
                 })
             }
-            (None, Some(n)) => {
+            ParsedFault::Drive(n, f) => {
                 let n = self.node(n)?;
-                let device = format!("node {n}");
-                if every {
-                    return Err(ControlError::BadFault {
-                        device,
-                        why: "\"every\" is for theodolites; a drive's lasting faults (heartbeat_loss, silent, following_error) last until clear".into(),
-                    });
-                }
-                let f: DriveFault =
-                    serde_json::from_value(fault.clone()).map_err(|e| ControlError::BadFault {
-                        device: device.clone(),
-                        why: format!(
-                            "{e} (kinds: drive_fault, following_error, heartbeat_loss, silent, sdo_abort, drop_sdo_responses)"
-                        ),
-                    })?;
                 if !self
                     .devices
                     .can
@@ -664,13 +645,84 @@ impl Controller {
                 }
                 Ok(FaultEvent {
                     event: "injected",
-                    device,
+                    device: format!("node {n}"),
                     fault: serde_json::to_value(f).unwrap_or_default(),
                     detail: json!({ "after_frames": after }),
                 })
             }
-            _ => Err(ControlError::WhichDevice),
         }
+    }
+}
+
+/// An `inject`'s fault, checked, for the device it names.
+enum ParsedFault<'a> {
+    Theodolite(&'a str, TheodoliteFault),
+    Drive(u8, DriveFault),
+}
+
+/// Check an `inject`'s device and fault without the running bench: one device named, a fault
+/// kind of that device with sensible fields, `every` only for theodolites.
+fn parse_fault<'a>(
+    theodolite: Option<&'a str>,
+    node: Option<u8>,
+    fault: &Value,
+    every: bool,
+) -> Result<ParsedFault<'a>, ControlError> {
+    let bad = |device: String, why: String| ControlError::BadFault { device, why };
+    match (theodolite, node) {
+        (Some(name), None) => {
+            let device = format!("theodolite {name}");
+            let f: TheodoliteFault = serde_json::from_value(fault.clone()).map_err(|e| {
+                bad(
+                    device.clone(),
+                    format!(
+                        "{e} (kinds: no_reply, garbage, split, concatenate, late, wrong_tr_id, corrupt_crc, return_code, com_code, incomplete, disconnect)"
+                    ),
+                )
+            })?;
+            check_theodolite_fault(&f).map_err(|why| bad(device, why))?;
+            Ok(ParsedFault::Theodolite(name, f))
+        }
+        (None, Some(n)) => {
+            let device = format!("node {n}");
+            if every {
+                return Err(bad(
+                    device,
+                    "\"every\" is for theodolites; a drive's lasting faults (heartbeat_loss, silent, following_error) last until clear".into(),
+                ));
+            }
+            let f: DriveFault = serde_json::from_value(fault.clone()).map_err(|e| {
+                bad(
+                    device,
+                    format!(
+                        "{e} (kinds: drive_fault, following_error, heartbeat_loss, silent, sdo_abort, drop_sdo_responses)"
+                    ),
+                )
+            })?;
+            Ok(ParsedFault::Drive(n, f))
+        }
+        _ => Err(ControlError::WhichDevice),
+    }
+}
+
+/// What can be checked of a command without the running bench (a scenario's steps are checked
+/// so before anything starts): an `inject`'s device and fault, a `time` rate, a `clear` naming
+/// one device at most.
+pub fn check(command: &Command) -> Result<(), ControlError> {
+    match command {
+        Command::Inject {
+            theodolite,
+            node,
+            fault,
+            every,
+            ..
+        } => parse_fault(theodolite.as_deref(), *node, fault, *every).map(drop),
+        Command::Time { rate } => Ok(shaftcal_sim::clock::check_rate(*rate)?),
+        Command::Clear {
+            theodolite: Some(_),
+            node: Some(_),
+        } => Err(ControlError::WhichDevice),
+        _ => Ok(()),
     }
 }
 

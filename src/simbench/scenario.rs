@@ -60,6 +60,20 @@ impl Scenario {
         Self::parse(&text, &path.display().to_string())
     }
 
+    /// Read a scenario file and check it against the bench of `cfg` (its theodolites and drives).
+    pub fn load_for(path: &Path, cfg: &crate::config::BenchConfig) -> Result<Self, ConfigError> {
+        let s = Self::from_file(path)?;
+        let names: Vec<&str> = cfg.theodolites.keys().map(String::as_str).collect();
+        let nodes: Vec<u8> = cfg
+            .axes
+            .iter()
+            .into_iter()
+            .map(|(_, a)| a.node_id)
+            .collect();
+        s.check_devices(&path.display().to_string(), &names, &nodes)?;
+        Ok(s)
+    }
+
     /// Check that every step names a device of the bench: theodolites by their configured
     /// names, drives by their node ids (`name` is the file name for messages).
     pub fn check_devices(
@@ -156,7 +170,7 @@ impl Scenario {
                     ),
                 )
             })?;
-            if let Err(e) = check_step(&command) {
+            if let Err(e) = super::control::check(&command) {
                 return Err(at(offset, format!("step {n}: {e}")));
             }
             let (line, _) = span::line_col(text, offset);
@@ -172,34 +186,6 @@ impl Scenario {
             steps,
         })
     }
-}
-
-/// What can be checked of a step without the running bench: a fault's fields.
-fn check_step(c: &Command) -> Result<(), String> {
-    if let Command::Inject {
-        theodolite,
-        node,
-        fault,
-        ..
-    } = c
-    {
-        let parsed = match (theodolite, node) {
-            (Some(_), None) => {
-                serde_json::from_value::<shaftcal_sim::geocom::Fault>(fault.clone()).map(drop)
-            }
-            (None, Some(_)) => {
-                serde_json::from_value::<super::control::DriveFault>(fault.clone()).map(drop)
-            }
-            _ => return Err("name the device: either theodolite or node".into()),
-        };
-        parsed.map_err(|e| format!("fault: {e}"))?;
-    }
-    if let Command::Time { rate } = c
-        && (!rate.is_finite() || !(0.0..=1000.0).contains(rate))
-    {
-        return Err(format!("rate {rate}: use 0 (paused) to 1000"));
-    }
-    Ok(())
 }
 
 /// A step's command as the control channel writes it (for the log).

@@ -10,7 +10,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use shaftcal_sim::geocom::SimTheodolite;
-use shaftcal_sim::model::rot::{as_to_rad, rad_to_as};
+use shaftcal_sim::model::rot::as_to_rad;
 use shaftcal_sim::theodolite::{BenchTruth, InstrumentErrors, Mirror, Pentaprism, Sighting};
 
 use crate::config::{BenchConfig, SimConfig, SimTruth};
@@ -132,13 +132,7 @@ impl World {
     /// Replace the truth (a controller of `sim serve` changed it); the sightings made from now
     /// on see it.
     pub fn set_truth(&mut self, truth: &SimTruth, mirror_m_as: [f64; 2], c1_squareness_as: f64) {
-        let xi = self.truth.xi_ins;
-        let moved_ins = truth.ins_misalignment_as != self.truth.xi_ins.map(rad_to_as);
         self.truth = bench_truth(truth, mirror_m_as, c1_squareness_as);
-        if !moved_ins {
-            // Keep the INS where the operator's adjustments left it, bit for bit.
-            self.truth.xi_ins = xi;
-        }
     }
 
     /// The simulated operator takes out the measured INS misalignment, with a realistic residual.
