@@ -36,6 +36,7 @@ fn frame(i: u32) -> CanFrame {
 fn result() -> RunResult {
     RunResult {
         outcome: Outcome::Pass,
+        kind: shaftcal::record::messages::StopKind::Completed,
         reason: None,
         steps_passed: 0,
         steps_failed: 0,

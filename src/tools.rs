@@ -12,7 +12,7 @@ use crate::procedure::evaluate::evaluate;
 use crate::procedure::measure::Measurement;
 use crate::procedure::report::{RunHeader, write_reports};
 use crate::procedure::requirements::Outcome;
-use crate::record::messages::{Estimate, Payload};
+use crate::record::messages::{Estimate, Payload, StopKind};
 use crate::run::MeasurementRecord;
 use crate::run::connect::{can_link_name, client_options, open_can};
 
@@ -42,7 +42,7 @@ pub async fn probe(config: &Path) -> anyhow::Result<ExitCode> {
                 all_ok = false;
                 println!(
                     "{}",
-                    serde_json::json!({"theodolite": name, "port": port, "error": e.to_string()})
+                    serde_json::json!({"theodolite": name, "port": port, "error": e.to_string(), "kind": e.stop_kind()})
                 );
             }
         }
@@ -70,7 +70,10 @@ pub async fn probe(config: &Path) -> anyhow::Result<ExitCode> {
         }
         Err(e) => {
             all_ok = false;
-            println!("{}", serde_json::json!({"can": link, "error": e}));
+            println!(
+                "{}",
+                serde_json::json!({"can": link, "error": e.to_string(), "kind": e.stop_kind()})
+            );
         }
     }
     if let Some(d) = devices {
@@ -181,6 +184,15 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
         })
         .filter(|_| result.and_then(|m| m.values.get("reason")).is_some())
         .or(interrupted.then_some(Outcome::Error));
+    let stop_kind = match result {
+        None => StopKind::Interrupted,
+        Some(r) => match r.values.get("kind") {
+            Some(k) => k.parse().unwrap_or(StopKind::Unclassified),
+            None if stopped == Some(Outcome::Aborted) => StopKind::Aborted,
+            None if stopped.is_some() => StopKind::Unclassified,
+            None => StopKind::Completed,
+        },
+    };
     let e = evaluate(&cfg, &ms, stopped);
 
     // The recorded estimates against the recomputed ones.
@@ -240,6 +252,7 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
         step_durations,
         instruments: serde_json::Value::Null,
         log: crate::procedure::report::LogFile::of(run).ok(),
+        stop_kind,
         stop_reason: if interrupted {
             Some("the recorded run was interrupted (its log has no result record): only what it measured is evaluated".into())
         } else {

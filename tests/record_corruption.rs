@@ -51,6 +51,7 @@ fn sample(dir: &Path) -> (PathBuf, Vec<u8>) {
     }
     rec.finish(&RunResult {
         outcome: Outcome::Pass,
+        kind: shaftcal::record::messages::StopKind::Completed,
         reason: None,
         steps_passed: 1,
         steps_failed: 0,

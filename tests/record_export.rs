@@ -14,7 +14,7 @@ use std::process::Command;
 
 use serde_json::Value;
 use shaftcal::record::export;
-use shaftcal::record::messages::{CanFrame, Direction, Outcome, StepResult, hex};
+use shaftcal::record::messages::{CanFrame, Direction, Outcome, StepResult, StopKind, hex};
 use shaftcal::record::metadata::RunResult;
 use shaftcal::record::{Recorder, RecorderOptions};
 use socketcan::{CanAnyFrame, EmbeddedFrame as _, Frame as _};
@@ -78,6 +78,7 @@ fn recording(dir: &Path) -> PathBuf {
     }
     rec.finish(&RunResult {
         outcome: Outcome::Pass,
+        kind: StopKind::Completed,
         reason: None,
         steps_passed: 0,
         steps_failed: 0,

@@ -192,6 +192,7 @@ async fn a_client_joining_mid_run_sees_the_channels_and_their_messages() {
     // The same bytes in the file.
     rec.finish(&RunResult {
         outcome: Outcome::Pass,
+        kind: shaftcal::record::messages::StopKind::Completed,
         reason: None,
         steps_passed: 0,
         steps_failed: 0,

@@ -16,7 +16,7 @@ use std::process::Command;
 use serde_json::Value;
 use shaftcal::record::messages::{
     AngleMeasurement, CanFrame, Direction, EventKind, Face, LogLevel, LogLine, Outcome,
-    ProcedureEvent,
+    ProcedureEvent, StopKind,
 };
 use shaftcal::record::metadata::{RunResult, Station, UnitUnderTest};
 use shaftcal::record::{Backpressure, Recorder, RecorderOptions, recover};
@@ -136,6 +136,7 @@ fn write_run(path: &Path) {
     .unwrap();
     rec.finish(&RunResult {
         outcome: Outcome::Pass,
+        kind: StopKind::Completed,
         reason: None,
         steps_passed: 1,
         steps_failed: 0,

@@ -42,6 +42,7 @@ fn sample(dir: &Path) -> Vec<u8> {
     }
     rec.finish(&RunResult {
         outcome: Outcome::Pass,
+        kind: shaftcal::record::messages::StopKind::Completed,
         reason: None,
         steps_passed: 1,
         steps_failed: 0,
@@ -294,6 +295,7 @@ fn write_fuzz_seed() {
     }
     rec.finish(&RunResult {
         outcome: Outcome::Pass,
+        kind: shaftcal::record::messages::StopKind::Completed,
         reason: None,
         steps_passed: 1,
         steps_failed: 0,

@@ -258,6 +258,7 @@ fn write_run(path: &std::path::Path) -> (shaftcal::record::Finished, Vec<u64>) {
     let done = rec
         .finish(&RunResult {
             outcome: Outcome::Pass,
+            kind: shaftcal::record::messages::StopKind::Completed,
             reason: None,
             steps_passed: 5,
             steps_failed: 0,

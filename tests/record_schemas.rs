@@ -205,6 +205,7 @@ fn assert_no_program_text(value: &Value, topic: &str) {
 fn pass() -> RunResult {
     RunResult {
         outcome: Outcome::Pass,
+        kind: shaftcal::record::messages::StopKind::Completed,
         reason: None,
         steps_passed: 1,
         steps_failed: 0,

@@ -14,6 +14,7 @@ use shaftcal::procedure::report::{
     CompensationTable, LogFile, RunHeader, StepDuration, write_reports,
 };
 use shaftcal::procedure::requirements::Outcome;
+use shaftcal::record::messages::StopKind;
 use shaftcal::simbench::direct::DirectSim;
 
 const HOSTILE: &str = "<script>alert('x')</script> & \"q\" ]]> \u{1}";
@@ -45,6 +46,11 @@ fn run(cfg: &BenchConfig, stop_after: Option<usize>) -> (Evaluation, Vec<Measure
 }
 
 fn header(serial: &str, stop_reason: Option<String>) -> RunHeader {
+    let stop_kind = if stop_reason.is_some() {
+        StopKind::TheodoliteTimeout
+    } else {
+        StopKind::Completed
+    };
     RunHeader {
         run_id: format!("{serial}-20261216T120000Z"),
         unit_model: format!("model {HOSTILE}"),
@@ -78,6 +84,7 @@ fn header(serial: &str, stop_reason: Option<String>) -> RunHeader {
             sha256: "cd".repeat(32),
             bytes: 1234,
         }),
+        stop_kind,
         stop_reason,
         plan: None,
     }
@@ -242,10 +249,9 @@ fn a_stopped_run_marks_its_incomplete_sweep() {
             .contains(&format!("incomplete: 20 of {planned} measured")),
         "positions measured of planned in the requirements table"
     );
-    assert!(
-        w.html
-            .contains("Why the run stopped: theodolite T1 did not answer")
-    );
+    assert!(w.html.contains(
+        "Why the run stopped (<code>theodolite_timeout</code>): theodolite T1 did not answer"
+    ));
     // Unmeasured rows show the limit form of the measured ones.
     let row = |id: &str| {
         let start = w.html.find(&format!("id=\"req-{id}\"")).unwrap();
@@ -261,7 +267,13 @@ fn a_stopped_run_marks_its_incomplete_sweep() {
     assert!(!predicted.contains("o-PASS"), "{predicted}");
     assert!(row("ins_heading_alignment").contains("|x| ≤ 20″"));
     assert!(w.junit.contains("type=\"incomplete_sweep\""));
-    assert!(w.junit.contains("type=\"not_measured\""));
+    // The requirements the stop left unmeasured carry the run's stop kind, not a generic type.
+    assert!(w.junit.contains("type=\"theodolite_timeout\""));
+    assert!(!w.junit.contains("type=\"not_measured\""));
+    assert!(
+        w.junit
+            .contains("name=\"stop_kind\" value=\"theodolite_timeout\"")
+    );
 }
 
 #[test]

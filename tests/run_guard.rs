@@ -12,7 +12,7 @@ use can_support::{attach_drives, gimbal_config};
 use shaftcal::can::mem::MemBus;
 use shaftcal::canopen::master::{FrameDirection, FrameRecord, Master, MasterConfig};
 use shaftcal::gimbal::AxisId;
-use shaftcal::procedure::bench::BenchError;
+use shaftcal::procedure::bench::{BenchError, StopKind};
 use shaftcal::run::guard::{DriveError, DriveGuard};
 use shaftcal::run::link::LinkWatch;
 use shaftcal_sim::bench::ShaftState;
@@ -73,7 +73,12 @@ async fn third_axis_failing_to_enable_leaves_the_first_two_disabled() {
     r.drives.inject(3, Fault::DriveFault(0x7500)).await;
     tokio::time::sleep(Duration::from_millis(50)).await;
     let err = r.guard.connect(gimbal_config()).await.unwrap_err();
-    assert!(err.to_string().contains("fault"), "{err}");
+    assert_eq!(err.stop_kind(), StopKind::DriveFault, "{err}");
+    // The message gives the class of the drive's error code (CiA 301: 0x7xxx) and what to do.
+    assert!(
+        err.to_string().contains("7500 (additional modules)"),
+        "{err}"
+    );
     assert_eq!(power(&r.drives, 1).await, PowerState::OperationEnabled);
     assert_eq!(power(&r.drives, 2).await, PowerState::OperationEnabled);
     let rep = r.guard.teardown().await;
@@ -183,6 +188,7 @@ async fn no_set_point_goes_out_while_a_link_is_lost_or_to_a_drive_not_enabled() 
         .await
         .unwrap_err();
     assert!(matches!(e, DriveError::NotEnabled { .. }), "{e}");
+    assert_eq!(e.stop_kind(), StopKind::MotionRefused);
     assert!(sent_to(&mut r.frames, 3).is_empty());
     // A lost link anywhere: no set-point to any drive.
     r.drives.inject(2, Fault::Silence(true)).await;
@@ -198,6 +204,7 @@ async fn no_set_point_goes_out_while_a_link_is_lost_or_to_a_drive_not_enabled() 
         matches!(e, DriveError::LinkLost { ref axis, closed: false } if axis == "star_azimuth"),
         "{e}"
     );
+    assert_eq!(e.stop_kind(), StopKind::HeartbeatLost);
     assert!(sent_to(&mut r.frames, 1).is_empty());
     r.guard.teardown().await;
 }
@@ -215,6 +222,7 @@ async fn a_panic_in_a_step_is_caught_and_the_teardown_after_it_runs() {
     };
     let stop = shaftcal::run::catch_panics(body).await.unwrap_err();
     assert!(stop.to_string().contains("a bug in a step"), "{stop}");
+    assert_eq!(stop.kind(), StopKind::InternalError);
     assert_eq!(
         stop.outcome(),
         shaftcal::procedure::requirements::Outcome::Error

@@ -82,6 +82,26 @@ fn assert_log_healthy_with_measurements(dir: &Path) -> usize {
     n
 }
 
+/// The run ended as `kind`, in the three places a tool reads it: `report.json`, the log's result
+/// record and `junit.xml`.
+fn assert_stop_kind(dir: &Path, kind: &str) {
+    let r = report(dir);
+    assert_eq!(r["header"]["stop_kind"], kind, "{}", r["header"]);
+    let info = shaftcal::record::info(dir.join("run.mcap")).unwrap();
+    let result = info.metadata.iter().find(|m| m.name == "result").unwrap();
+    assert_eq!(
+        result.values.get("kind").map(String::as_str),
+        Some(kind),
+        "{:?}",
+        result.values
+    );
+    let junit = std::fs::read_to_string(dir.join("junit.xml")).unwrap();
+    assert!(
+        junit.contains(&format!("name=\"stop_kind\" value=\"{kind}\"")),
+        "{junit}"
+    );
+}
+
 fn assert_torn_down(dir: &Path) {
     let ev = events(dir);
     assert!(
@@ -99,6 +119,7 @@ fn default_unit_passes_and_its_log_reanalyses_identically() {
     let (code, out, dir) = run(&cfg, tmp.path());
     assert_eq!(code, 0, "{out}");
     assert!(out.contains("VERDICT: PASS"), "{out}");
+    assert_stop_kind(&dir, "completed");
     assert!(
         out.contains("results: run SIM-0001-"),
         "stored in the results: {out}"
@@ -250,6 +271,7 @@ fn signalled(signals: &[&str], console_gone: bool) {
         run_folder(&stdout)
     };
     assert_eq!(report(&dir)["verdict"], "ABORTED");
+    assert_stop_kind(&dir, "aborted");
     assert_log_healthy_with_measurements(&dir);
     let ev = events(&dir);
     assert!(
@@ -300,29 +322,32 @@ fn faulted(fault: &str) -> (serde_json::Value, String, PathBuf, tempfile::TempDi
 
 #[test]
 fn a_theodolite_that_stops_answering_ends_in_error() {
-    let (r, out, _dir, _tmp) =
+    let (r, out, dir, _tmp) =
         faulted("kind = \"theodolite_silent\"\nafter_moves = 20\ninstrument = \"T1\"");
+    assert_stop_kind(&dir, "theodolite_timeout");
     let why = r["header"]["stop_reason"].as_str().unwrap();
     assert!(why.contains("theodolite T1"), "{why}\n{out}");
 }
 
 #[test]
 fn a_drive_fault_ends_in_error() {
-    let (r, out, _dir, _tmp) =
+    let (r, out, dir, _tmp) =
         faulted("kind = \"drive_fault\"\nafter_moves = 20\naxis = \"ins_azimuth\"");
+    assert_stop_kind(&dir, "drive_fault");
     let why = r["header"]["stop_reason"].as_str().unwrap();
+    // The message names the axis and what the drive reported (the simulated stall is a
+    // following error), with what to check.
     assert!(why.contains("axis ins_azimuth"), "{why}\n{out}");
+    assert!(why.contains("following error: "), "{why}\n{out}");
 }
 
 #[test]
 fn heartbeat_loss_ends_in_error() {
-    let (r, out, _dir, _tmp) =
+    let (r, out, dir, _tmp) =
         faulted("kind = \"heartbeat_loss\"\nafter_moves = 20\naxis = \"star_pitch\"");
+    assert_stop_kind(&dir, "heartbeat_lost");
     let why = r["header"]["stop_reason"].as_str().unwrap();
-    assert!(
-        why.to_lowercase().contains("heartbeat") || why.contains("star_pitch"),
-        "{why}\n{out}"
-    );
+    assert!(why.contains("star_pitch"), "{why}\n{out}");
 }
 
 #[test]
@@ -577,6 +602,7 @@ fn a_killed_runs_recovered_log_is_analysed_for_what_it_measured() {
     assert!(!text.contains("not measured: 1-3"), "{text}");
     let r = report(&out);
     assert_eq!(r["verdict"], "ERROR");
+    assert_eq!(r["header"]["stop_kind"], "interrupted");
     assert!(
         r["header"]["stop_reason"]
             .as_str()

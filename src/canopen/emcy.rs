@@ -42,26 +42,32 @@ impl Emcy {
         self.code == 0
     }
 
-    /// The error-code class (CiA 301 table 21; CiA 402 codes in the 0x8xxx monitoring class).
+    /// The error-code class (see [`class_of`]).
     pub fn class(&self) -> &'static str {
-        match self.code {
-            0x0000 => "error reset or no error",
-            0x8611 => "following error",
-            0x8612 => "reference limit",
-            0x1000..=0x1FFF => "generic error",
-            0x2000..=0x2FFF => "current",
-            0x3000..=0x3FFF => "voltage",
-            0x4000..=0x4FFF => "temperature",
-            0x5000..=0x5FFF => "device hardware",
-            0x6000..=0x6FFF => "device software",
-            0x7000..=0x7FFF => "additional modules",
-            0x8100..=0x81FF => "communication",
-            0x8000..=0x8FFF => "monitoring",
-            0x9000..=0x9FFF => "external error",
-            0xF000..=0xFEFF => "additional functions",
-            0xFF00..=0xFFFF => "device specific",
-            _ => "reserved",
-        }
+        class_of(self.code)
+    }
+}
+
+/// The class of an emergency error code, as EMCY messages and the CiA 402 error code (0x603F)
+/// carry it (CiA 301 table 21; CiA 402 codes in the 0x8xxx monitoring class).
+pub fn class_of(code: u16) -> &'static str {
+    match code {
+        0x0000 => "error reset or no error",
+        0x8611 => "following error",
+        0x8612 => "reference limit",
+        0x1000..=0x1FFF => "generic error",
+        0x2000..=0x2FFF => "current",
+        0x3000..=0x3FFF => "voltage",
+        0x4000..=0x4FFF => "temperature",
+        0x5000..=0x5FFF => "device hardware",
+        0x6000..=0x6FFF => "device software",
+        0x7000..=0x7FFF => "additional modules",
+        0x8100..=0x81FF => "communication",
+        0x8000..=0x8FFF => "monitoring",
+        0x9000..=0x9FFF => "external error",
+        0xF000..=0xFEFF => "additional functions",
+        0xFF00..=0xFFFF => "device specific",
+        _ => "reserved",
     }
 }
 

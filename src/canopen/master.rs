@@ -17,6 +17,7 @@ use super::emcy::Emcy;
 use super::nmt::{HeartbeatConsumer, HeartbeatEvent, NmtCommand, NmtState};
 use super::sdo::{AbortCode, Address, Direction, Progress, Transfer};
 use super::{Message, NodeId, cob};
+use crate::record::messages::StopKind;
 use futures::FutureExt as _;
 
 use crate::can::{BusError, CanBus, CanRx, CanTx, Frame};
@@ -226,6 +227,15 @@ pub enum SdoError {
 }
 
 impl SdoError {
+    /// The stable kind of a run stopped by this error.
+    pub fn stop_kind(&self) -> StopKind {
+        match self {
+            Self::Abort { .. } | Self::Protocol { .. } | Self::Size { .. } => StopKind::SdoAbort,
+            Self::Timeout { .. } => StopKind::SdoTimeout,
+            Self::Bus(_) | Self::Stopped => StopKind::CanLinkClosed,
+        }
+    }
+
     /// The abort code, if the server aborted.
     pub fn abort_code(&self) -> Option<AbortCode> {
         match self {

@@ -6,6 +6,7 @@ use std::time::Duration;
 use super::consts::{grc, rpc};
 use super::frame::{DecodeError, FrameError};
 use super::request::Face;
+use crate::record::messages::StopKind;
 
 fn rpc_name(r: u16) -> &'static str {
     rpc::name(r).unwrap_or("RPC")
@@ -214,6 +215,26 @@ pub enum Error {
 }
 
 impl Error {
+    /// The stable kind of a run stopped by this error.
+    pub fn stop_kind(&self) -> StopKind {
+        match self {
+            Error::Link(LinkError::Timeout { .. } | LinkError::ConnectTimeout { .. }) => {
+                StopKind::TheodoliteTimeout
+            }
+            Error::Link(
+                LinkError::Address(_)
+                | LinkError::Resolve { .. }
+                | LinkError::Refused { .. }
+                | LinkError::Unreachable { .. }
+                | LinkError::Connect { .. },
+            ) => StopKind::ConnectFailed,
+            Error::Link(_) => StopKind::TheodoliteLink,
+            Error::Instrument(_) | Error::Operator(_) | Error::FaceNotChanged { .. } => {
+                StopKind::TheodoliteError
+            }
+        }
+    }
+
     /// The instrument's return code, if this is an instrument error.
     pub fn instrument_code(&self) -> Option<u16> {
         match self {

@@ -13,6 +13,7 @@ use crate::canopen::nmt::{NmtCommand, NmtState};
 use crate::canopen::pdo::{MappingEntry, PdoError, TpdoConfig};
 use crate::canopen::probe::Identity;
 use crate::canopen::sdo::Address;
+use crate::record::messages::StopKind;
 
 /// Per-axis configuration: units, limits, motion profile, settle criteria.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -171,7 +172,11 @@ pub enum AxisError {
         device_type: u32,
     },
     /// The drive is in Fault.
-    #[error("{axis}: drive fault, error code {error_code:04X}")]
+    #[error(
+        "{axis}: drive fault {error_code:04X} ({}){}: the drive stopped; find the code in the drive's manual and clear its cause before the next run",
+        crate::canopen::emcy::class_of(*error_code),
+        emcy.filter(|e| e.code != *error_code).map(|e| format!(", last {e}")).unwrap_or_default()
+    )]
     Fault {
         /// Axis.
         axis: String,
@@ -181,7 +186,9 @@ pub enum AxisError {
         emcy: Option<Emcy>,
     },
     /// The drive reported a following error (statusword bit 13).
-    #[error("{axis}: following error")]
+    #[error(
+        "{axis}: following error: the shaft fell behind its set-point by more than the drive's following-error window (0x6065); check the shaft turns freely and the load, then run again"
+    )]
     FollowingError {
         /// Axis.
         axis: String,
@@ -235,6 +242,24 @@ pub enum AxisError {
         /// How long.
         after: Duration,
     },
+}
+
+impl AxisError {
+    /// The stable kind of a run stopped by this error.
+    pub fn stop_kind(&self) -> StopKind {
+        match self {
+            AxisError::OutOfLimits { .. }
+            | AxisError::LimitActive { .. }
+            | AxisError::Sweep(_)
+            | AxisError::PlanOutsideDriveLimits { .. } => StopKind::MotionRefused,
+            AxisError::Sdo(e) => e.stop_kind(),
+            AxisError::Pdo(_) | AxisError::NotCia402 { .. } => StopKind::ConnectFailed,
+            AxisError::Fault { .. } | AxisError::FollowingError { .. } => StopKind::DriveFault,
+            AxisError::HeartbeatLost { .. } => StopKind::HeartbeatLost,
+            AxisError::LinkClosed { .. } => StopKind::CanLinkClosed,
+            AxisError::Timeout { .. } => StopKind::DriveTimeout,
+        }
+    }
 }
 
 /// Live status of an axis, from the latest TPDO.

@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 use shaftcal_sim::bench::ShaftId;
 
 use super::reduce::Reduced;
+pub use crate::record::messages::StopKind;
 
 /// The stations of docs/method/bench-layout.md §1.3.
 #[derive(
@@ -229,27 +230,54 @@ impl FacePair {
     }
 }
 
+/// The error of a lower layer (a GeoCOM client, a drive, the recorder), kept whole as the cause
+/// of a [`BenchError`]: its message and its own source chain are what the operator reads, and
+/// the [`StopKind`] beside it is what scripts and tests read.
+pub type Cause = Box<dyn std::error::Error + Send + Sync + 'static>;
+
+/// Why a station's sighting could not even be asked of its instrument.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[non_exhaustive]
+pub enum StationError {
+    /// No theodolite is assigned to the station in the configuration.
+    #[error("no theodolite is assigned to this station (check [stations] in the configuration)")]
+    NotAssigned,
+    /// The station's theodolite is not connected.
+    #[error("its theodolite is not connected")]
+    NotConnected,
+    /// The target is not in the instrument's view (simulated bench).
+    #[error("the target is not in view")]
+    NotInView,
+    /// The line of sight is at the zenith, where the horizontal angle is undefined.
+    #[error("the line of sight is at the zenith")]
+    AtZenith,
+}
+
 /// Why the bench could not do what the procedure asked.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum BenchError {
-    /// A theodolite failed (link or instrument error), with the reason.
-    #[error("theodolite {instrument} at {station}: {reason}")]
+    /// A theodolite failed (link or instrument error).
+    #[error("theodolite {instrument} at {station}: {source}")]
     Theodolite {
         /// Instrument name.
         instrument: String,
         /// Station.
         station: &'static str,
-        /// What happened (from the driver's error).
-        reason: String,
+        /// The kind of failure.
+        kind: StopKind,
+        /// The driver's error.
+        source: Cause,
     },
     /// A drive failed or a move was refused.
-    #[error("axis {axis}: {reason}")]
+    #[error("axis {axis}: {source}")]
     Axis {
         /// Axis key.
         axis: &'static str,
-        /// What happened.
-        reason: String,
+        /// The kind of failure.
+        kind: StopKind,
+        /// The drive's error.
+        source: Cause,
     },
     /// The operator aborted (Ctrl-C, SIGTERM, SIGHUP or an answer at a prompt).
     #[error("aborted by the operator")]
@@ -266,11 +294,46 @@ pub enum BenchError {
         closed: bool,
     },
     /// The bench could not be connected.
-    #[error("{0}")]
-    Connect(String),
+    #[error("{source}")]
+    Connect {
+        /// The kind of failure.
+        kind: StopKind,
+        /// Why.
+        source: Cause,
+    },
     /// The recorder could not write (the run must not go on without its log).
     #[error("recording failed: {0}")]
-    Record(String),
+    Record(#[source] Cause),
+}
+
+impl BenchError {
+    /// The stable kind of this failure.
+    pub fn kind(&self) -> StopKind {
+        match self {
+            BenchError::Theodolite { kind, .. }
+            | BenchError::Axis { kind, .. }
+            | BenchError::Connect { kind, .. } => *kind,
+            BenchError::Aborted => StopKind::Aborted,
+            BenchError::LinkLost { closed: true, .. } => StopKind::CanLinkClosed,
+            BenchError::LinkLost { closed: false, .. } => StopKind::HeartbeatLost,
+            BenchError::Record(_) => StopKind::LogFailed,
+        }
+    }
+
+    /// A station that could not be sighted from ([`StationError`]): a set-up problem.
+    pub fn station(instrument: &str, station: StationId, e: StationError) -> Self {
+        BenchError::Theodolite {
+            instrument: instrument.to_string(),
+            station: station.key(),
+            kind: StopKind::ConnectFailed,
+            source: Box::new(e),
+        }
+    }
+
+    /// The recorder failed.
+    pub fn record(e: impl std::error::Error + Send + Sync + 'static) -> Self {
+        BenchError::Record(Box::new(e))
+    }
 }
 
 /// The INS alignment the operator is asked to take out, radians.

@@ -98,6 +98,122 @@ pub enum Outcome {
     Indeterminate,
 }
 
+/// How a run (or a sweep) ended: a stable word for scripts, dashboards and tests, recorded in
+/// `report.json` (`stop_kind`), the MCAP `result` record (`kind`), JUnit (the `type` of the run's
+/// `<error>`) and the results database. New kinds may be added; existing ones keep their word.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+#[non_exhaustive]
+pub enum StopKind {
+    /// Every step ran (the verdict says whether the unit passed).
+    Completed,
+    /// The operator stopped the run (Ctrl-C, SIGTERM, SIGHUP or an answer at a prompt).
+    Aborted,
+    /// A theodolite did not answer in time.
+    TheodoliteTimeout,
+    /// The link to a theodolite failed: closed, an I/O error, corrupt or undecodable replies, a
+    /// communication error code.
+    TheodoliteLink,
+    /// A theodolite answered with an error code, or could not change face.
+    TheodoliteError,
+    /// A drive went to Fault (an EMCY), or reported a following error.
+    DriveFault,
+    /// A drive's heartbeat stopped, or never came.
+    HeartbeatLost,
+    /// The CAN link (adapter or interface) closed or failed.
+    CanLinkClosed,
+    /// A drive did not answer an SDO request in time.
+    SdoTimeout,
+    /// An SDO transfer was aborted (by the drive or, on a protocol error, by us).
+    SdoAbort,
+    /// A move was refused before it was sent (a limit, a drive not enabled) or clamped by the drive.
+    MotionRefused,
+    /// A drive did not reach its target, settle or change state in time.
+    DriveTimeout,
+    /// A device could not be opened or is not the device configured.
+    ConnectFailed,
+    /// The run log could not be written.
+    LogFailed,
+    /// The teardown (quick stop, park, disable) did not complete on every drive.
+    TeardownFailed,
+    /// A step panicked: a bug, reported with its message.
+    InternalError,
+    /// The run's log has no end: the process was killed or lost power (a recovered log).
+    Interrupted,
+    /// An error recorded by an older version, which did not classify it.
+    Unclassified,
+}
+
+impl StopKind {
+    /// The word recorded (the serde name).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            StopKind::Completed => "completed",
+            StopKind::Aborted => "aborted",
+            StopKind::TheodoliteTimeout => "theodolite_timeout",
+            StopKind::TheodoliteLink => "theodolite_link",
+            StopKind::TheodoliteError => "theodolite_error",
+            StopKind::DriveFault => "drive_fault",
+            StopKind::HeartbeatLost => "heartbeat_lost",
+            StopKind::CanLinkClosed => "can_link_closed",
+            StopKind::SdoTimeout => "sdo_timeout",
+            StopKind::SdoAbort => "sdo_abort",
+            StopKind::MotionRefused => "motion_refused",
+            StopKind::DriveTimeout => "drive_timeout",
+            StopKind::ConnectFailed => "connect_failed",
+            StopKind::LogFailed => "log_failed",
+            StopKind::TeardownFailed => "teardown_failed",
+            StopKind::InternalError => "internal_error",
+            StopKind::Interrupted => "interrupted",
+            StopKind::Unclassified => "unclassified",
+        }
+    }
+
+    /// Every kind, in declaration order.
+    pub const ALL: [StopKind; 18] = [
+        StopKind::Completed,
+        StopKind::Aborted,
+        StopKind::TheodoliteTimeout,
+        StopKind::TheodoliteLink,
+        StopKind::TheodoliteError,
+        StopKind::DriveFault,
+        StopKind::HeartbeatLost,
+        StopKind::CanLinkClosed,
+        StopKind::SdoTimeout,
+        StopKind::SdoAbort,
+        StopKind::MotionRefused,
+        StopKind::DriveTimeout,
+        StopKind::ConnectFailed,
+        StopKind::LogFailed,
+        StopKind::TeardownFailed,
+        StopKind::InternalError,
+        StopKind::Interrupted,
+        StopKind::Unclassified,
+    ];
+}
+
+impl std::str::FromStr for StopKind {
+    type Err = UnknownStopKind;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        StopKind::ALL
+            .into_iter()
+            .find(|k| k.as_str() == s)
+            .ok_or_else(|| UnknownStopKind(s.to_string()))
+    }
+}
+
+/// A stop kind this version does not know (from a newer version's record).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("`{0}` is not a stop kind this version knows")]
+pub struct UnknownStopKind(pub String);
+
+impl std::fmt::Display for StopKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
 // ---------------------------------------------------------------------------------------------
 // Theodolite
 
@@ -1084,6 +1200,17 @@ pub(crate) mod samples {
 mod tests {
     use super::samples::*;
     use super::*;
+
+    #[test]
+    fn every_stop_kind_has_one_word_that_reads_back() {
+        let mut words = std::collections::BTreeSet::new();
+        for k in StopKind::ALL {
+            assert_eq!(serde_json::to_value(k).unwrap(), k.as_str(), "{k:?}");
+            assert_eq!(k.as_str().parse::<StopKind>(), Ok(k));
+            assert!(words.insert(k.as_str()), "{k:?} shares its word");
+        }
+        assert!("heartbeat".parse::<StopKind>().is_err());
+    }
 
     /// Every key of `value` is declared in `schema` (drift the validator would allow, since the
     /// schemas do not forbid additional properties).

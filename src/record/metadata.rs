@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use super::messages::Outcome;
+use super::messages::{Outcome, StopKind};
 
 /// A metadata record with a fixed name.
 pub trait MetadataRecord: Serialize {
@@ -133,6 +133,8 @@ impl MetadataRecord for Configuration {
 pub struct RunResult {
     /// The run's outcome.
     pub outcome: Outcome,
+    /// How it ended.
+    pub kind: StopKind,
     /// Why, for anything but PASS.
     pub reason: Option<String>,
     /// Steps that passed.
@@ -211,6 +213,7 @@ mod tests {
     fn result_is_flattened() {
         let result = RunResult {
             outcome: Outcome::Fail,
+            kind: StopKind::Completed,
             reason: Some("tilt_x out of limits".into()),
             steps_passed: 3,
             steps_failed: 1,
@@ -223,6 +226,7 @@ mod tests {
         })
         .unwrap();
         assert_eq!(map["outcome"], "FAIL");
+        assert_eq!(map["kind"], "completed");
         assert_eq!(map["steps_failed"], "1");
         assert_eq!(map["messages_written"], "10");
     }

@@ -20,7 +20,7 @@
 //!
 //! ```no_run
 //! use shaftcal::record::{Recorder, RecorderOptions};
-//! use shaftcal::record::messages::{CanFrame, Direction, Outcome};
+//! use shaftcal::record::messages::{CanFrame, Direction, Outcome, StopKind};
 //! use shaftcal::record::metadata::RunResult;
 //!
 //! # fn main() -> Result<(), shaftcal::record::RecordError> {
@@ -30,6 +30,7 @@
 //! rec.flush(); // step boundary
 //! let done = rec.finish(&RunResult {
 //!     outcome: Outcome::Pass,
+//!     kind: StopKind::Completed,
 //!     reason: None,
 //!     steps_passed: 1,
 //!     steps_failed: 0,
@@ -144,6 +145,14 @@ pub enum RecordError {
     /// The recorder has been finished or dropped.
     #[error("the recorder is closed")]
     Closed,
+    /// Messages were dropped on the way to the file (see [`Health::dropped`]).
+    #[error(
+        "the run log dropped {count} messages (the disk is too slow or full: free space, or log to a local disk)"
+    )]
+    Dropped {
+        /// Messages dropped.
+        count: u64,
+    },
     /// A topic was registered twice with different schemas.
     #[error("topic {topic} already has schema {existing}, not {requested}")]
     TopicConflict {

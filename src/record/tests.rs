@@ -1,12 +1,13 @@
 //! Unit tests of the recorder's plumbing; file round trips live in `tests/record_*.rs`.
 
-use super::messages::{LogLevel, LogLine, Outcome, samples};
+use super::messages::{LogLevel, LogLine, Outcome, StopKind, samples};
 use super::metadata::RunResult;
 use super::*;
 
 fn pass() -> RunResult {
     RunResult {
         outcome: Outcome::Pass,
+        kind: StopKind::Completed,
         reason: None,
         steps_passed: 1,
         steps_failed: 0,

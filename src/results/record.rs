@@ -21,28 +21,7 @@ pub const LOG_FILE: &str = "run.mcap";
 /// The compensation table of a run folder.
 pub const COMPENSATION_FILE: &str = "compensation.toml";
 
-/// How a run ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum StopKind {
-    /// Every step ran.
-    Completed,
-    /// Stopped on an error (a device, the log, the teardown).
-    Error,
-    /// The operator aborted it.
-    Aborted,
-}
-
-impl StopKind {
-    /// The word stored.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            StopKind::Completed => "completed",
-            StopKind::Error => "error",
-            StopKind::Aborted => "aborted",
-        }
-    }
-}
+pub use crate::record::messages::StopKind;
 
 /// One estimate of a run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -153,6 +132,9 @@ struct HeaderDoc {
     finished_utc: String,
     #[serde(default)]
     instruments: IdentitiesDoc,
+    /// Absent in reports of versions before the stop kinds.
+    #[serde(default)]
+    stop_kind: Option<String>,
     stop_reason: Option<String>,
 }
 
@@ -433,10 +415,11 @@ impl RunRecord {
                 port: Some(format!("CANopen node {}", serial_text(&d.node_id))),
             });
         }
-        let stop_kind = match (&h.stop_reason, doc.verdict) {
-            (None, _) => StopKind::Completed,
-            (Some(_), Outcome::Aborted) => StopKind::Aborted,
-            (Some(_), _) => StopKind::Error,
+        let stop_kind = match (h.stop_kind.as_deref(), &h.stop_reason, doc.verdict) {
+            (Some(k), _, _) => k.parse().unwrap_or(StopKind::Unclassified),
+            (None, None, _) => StopKind::Completed,
+            (None, Some(_), Outcome::Aborted) => StopKind::Aborted,
+            (None, Some(_), _) => StopKind::Unclassified,
         };
         let requirements = e
             .requirements

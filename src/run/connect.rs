@@ -5,10 +5,13 @@
 
 use std::time::Duration;
 
+use crate::can::BusError;
 use crate::can::slcan::{Bitrate, SlcanBus};
 use crate::canopen::master::{Master, MasterConfig, MasterTasks};
 use crate::config::{BenchConfig, CanConfig, CanTransport, TheodoliteConfig};
 use crate::geocom::ClientOptions;
+use crate::procedure::bench::{BenchError, StopKind};
+use crate::run::guard::DriveError;
 
 /// Serial speed of an SLCAN adapter when the configuration names none (USB adapters ignore it).
 pub const DEFAULT_SLCAN_SERIAL_BAUD: u32 = 115_200;
@@ -33,13 +36,115 @@ pub fn master_config(can: &CanConfig) -> MasterConfig {
     }
 }
 
-/// The SLCAN `Sn` rate of a bit rate, or what to write instead.
-pub fn slcan_bitrate(bps: u32) -> Result<Bitrate, String> {
-    Bitrate::from_bps(bps).ok_or_else(|| {
-        format!(
-            "CAN bitrate {bps} is not one an SLCAN adapter can be set to: use 10000, 20000, 50000, 100000, 125000, 250000, 500000, 800000 or 1000000 (the drives' rate)"
-        )
-    })
+/// Why the bench could not be connected. Each variant says which device and what to check.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ConnectError {
+    /// The simulated devices could not be started.
+    #[error("cannot start the simulated bench: {0}")]
+    Sim(#[from] crate::simbench::devices::StartError),
+    /// A theodolite could not be opened or did not identify itself.
+    #[error("theodolite {name} on {port}: {}{source} ({})", if *.identify { "identify failed: " } else { "" }, port_hint(.port))]
+    Theodolite {
+        /// Its name in the configuration.
+        name: String,
+        /// The port or address.
+        port: String,
+        /// The port opened, the identification failed.
+        identify: bool,
+        /// The driver's error.
+        source: crate::geocom::Error,
+    },
+    /// The configured CAN bit rate is not one an SLCAN adapter has.
+    #[error(
+        "CAN bitrate {0} is not one an SLCAN adapter can be set to: use 10000, 20000, 50000, 100000, 125000, 250000, 500000, 800000 or 1000000 (the drives' rate)"
+    )]
+    SlcanBitrate(u32),
+    /// `can.port` is missing.
+    #[error("can.port: the SLCAN adapter's serial port is not configured")]
+    NoSlcanPort,
+    /// `can.interface` is missing.
+    #[error("can.interface: the SocketCAN interface is not configured")]
+    NoInterface,
+    /// The SLCAN adapter's serial port could not be opened.
+    #[error(
+        "CAN adapter on {port}: {source} (check the USB cable and the port; `shaftcal ports` lists them)"
+    )]
+    SlcanPort {
+        /// The port.
+        port: String,
+        /// Why.
+        source: tokio_serial::Error,
+    },
+    /// The SLCAN adapter did not take its set-up.
+    #[error(
+        "CAN adapter on {port}: {source} (is it an SLCAN adapter, at the configured serial speed?)"
+    )]
+    Slcan {
+        /// The port.
+        port: String,
+        /// Why.
+        source: BusError,
+    },
+    /// The SocketCAN interface could not be opened.
+    #[error(
+        "SocketCAN interface {interface}: {source} (is it up? sudo ip link set {interface} up type can bitrate {bitrate})"
+    )]
+    Socketcan {
+        /// The interface.
+        interface: String,
+        /// The configured bit rate (for the hint).
+        bitrate: u32,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The drives could not be connected.
+    #[error("gimbal: {0}")]
+    Gimbal(#[from] DriveError),
+    /// The run log's channels could not be opened.
+    #[error("the run log: {0}")]
+    Record(#[from] crate::record::RecordError),
+}
+
+fn port_hint(port: &str) -> &'static str {
+    match crate::geocom::port::Address::parse(port) {
+        Ok(crate::geocom::port::Address::Tcp { .. }) => {
+            "check the serial-device server, its network and its serial settings"
+        }
+        _ => "check the cable, the port and the baud rate",
+    }
+}
+
+impl ConnectError {
+    /// The stable kind of a run stopped by this error.
+    pub fn stop_kind(&self) -> StopKind {
+        match self {
+            ConnectError::Theodolite { source, .. } => source.stop_kind(),
+            ConnectError::Gimbal(e) => e.stop_kind(),
+            ConnectError::Record(_) => StopKind::LogFailed,
+            ConnectError::Sim(_)
+            | ConnectError::SlcanBitrate(_)
+            | ConnectError::NoSlcanPort
+            | ConnectError::NoInterface
+            | ConnectError::SlcanPort { .. }
+            | ConnectError::Slcan { .. }
+            | ConnectError::Socketcan { .. } => StopKind::ConnectFailed,
+        }
+    }
+}
+
+impl From<ConnectError> for BenchError {
+    fn from(e: ConnectError) -> Self {
+        BenchError::Connect {
+            kind: e.stop_kind(),
+            source: Box::new(e),
+        }
+    }
+}
+
+/// The SLCAN `Sn` rate of a bit rate.
+pub fn slcan_bitrate(bps: u32) -> Result<Bitrate, ConnectError> {
+    Bitrate::from_bps(bps).ok_or(ConnectError::SlcanBitrate(bps))
 }
 
 /// Where the CAN link is, for messages and the log.
@@ -64,7 +169,7 @@ pub fn can_link_name(cfg: &BenchConfig, slcan_path: Option<&str>) -> String {
 pub async fn open_can(
     cfg: &BenchConfig,
     slcan_path: Option<&str>,
-) -> Result<(Master, MasterTasks), String> {
+) -> Result<(Master, MasterTasks), ConnectError> {
     let master_cfg = master_config(&cfg.can);
     match cfg.can.transport {
         CanTransport::Slcan => {
@@ -72,30 +177,27 @@ pub async fn open_can(
             let port = slcan_path
                 .map(str::to_string)
                 .or_else(|| cfg.can.port.clone())
-                .ok_or("can.port: the SLCAN adapter's serial port is not configured")?;
+                .ok_or(ConnectError::NoSlcanPort)?;
             let baud = cfg.can.serial_baud.unwrap_or(DEFAULT_SLCAN_SERIAL_BAUD);
             use tokio_serial::SerialPortBuilderExt as _;
-            let serial = tokio_serial::new(&port, baud)
-                .open_native_async()
-                .map_err(|e| {
-                    format!("CAN adapter on {port}: {e} (check the USB cable and the port; `shaftcal ports` lists them)")
-                })?;
-            let bus = SlcanBus::open(serial, bitrate)
-                .await
-                .map_err(|e| format!("CAN adapter on {port}: {e}"))?;
+            let serial = match tokio_serial::new(&port, baud).open_native_async() {
+                Ok(s) => s,
+                Err(source) => return Err(ConnectError::SlcanPort { port, source }),
+            };
+            let bus = match SlcanBus::open(serial, bitrate).await {
+                Ok(b) => b,
+                Err(source) => return Err(ConnectError::Slcan { port, source }),
+            };
             Ok(Master::start(bus, master_cfg))
         }
         CanTransport::Socketcan => {
-            let ifname = cfg
-                .can
-                .interface
-                .clone()
-                .ok_or("can.interface: the SocketCAN interface is not configured")?;
-            let bus = crate::can::socketcan::SocketCanBus::open(&ifname).map_err(|e| {
-                format!(
-                    "SocketCAN interface {ifname}: {e} (is it up? sudo ip link set {ifname} up type can bitrate {})",
-                    cfg.can.bitrate
-                )
+            let interface = cfg.can.interface.clone().ok_or(ConnectError::NoInterface)?;
+            let bus = crate::can::socketcan::SocketCanBus::open(&interface).map_err(|source| {
+                ConnectError::Socketcan {
+                    interface: interface.clone(),
+                    bitrate: cfg.can.bitrate,
+                    source,
+                }
             })?;
             Ok(Master::start(bus, master_cfg))
         }

@@ -11,6 +11,7 @@ use crate::canopen::master::{Master, NodeHealth};
 use crate::canopen::nmt::NmtState;
 use crate::canopen::sdo::Address;
 use crate::gimbal::{AxisError, AxisId, Gimbal, GimbalConfig, MoveReport};
+use crate::record::messages::StopKind;
 
 /// Why the guard refused or failed a move.
 #[derive(Debug, thiserror::Error)]
@@ -53,6 +54,21 @@ pub enum DriveError {
         /// How long was waited.
         waited_ms: u64,
     },
+}
+
+impl DriveError {
+    /// The stable kind of a run stopped by this error.
+    pub fn stop_kind(&self) -> StopKind {
+        match self {
+            DriveError::Axis(e) => e.stop_kind(),
+            DriveError::LinkLost { closed: true, .. } => StopKind::CanLinkClosed,
+            DriveError::LinkLost { closed: false, .. } | DriveError::NoHeartbeat { .. } => {
+                StopKind::HeartbeatLost
+            }
+            DriveError::NotEnabled { .. } => StopKind::MotionRefused,
+            DriveError::NotConnected => StopKind::ConnectFailed,
+        }
+    }
 }
 
 /// What a teardown did.

@@ -26,13 +26,15 @@ use std::time::{Duration, Instant, SystemTime};
 use futures::FutureExt as _;
 use sha2::{Digest, Sha256};
 
+use self::connect::ConnectError;
+use self::guard::DriveError;
 use self::progress::ProgressUi;
 use self::record::{hex, log_results, sanitize, to_record_outcome};
 use self::session::Session;
 use self::signals::Shutdown;
 use crate::config::{Backend, BenchConfig, ConfigError};
 use crate::procedure::acquire::{Acquisition, Progress};
-use crate::procedure::bench::BenchError;
+use crate::procedure::bench::{BenchError, StopKind};
 use crate::procedure::evaluate::{Evaluation, evaluate};
 use crate::procedure::measure::Measurement;
 use crate::procedure::report::{LogFile, RunHeader, StepClock, host_name, write_reports};
@@ -66,6 +68,8 @@ pub struct RunSummary {
     pub verdict: Outcome,
     /// The evaluation.
     pub evaluation: Evaluation,
+    /// How the run ended.
+    pub stop_kind: StopKind,
     /// Why the run stopped early.
     pub stop_reason: Option<String>,
     /// Wall time of the whole run.
@@ -162,9 +166,9 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
     );
     let result = catch_panics(body).await;
     let teardown = session.teardown().await;
-    let (mut stopped, mut stop_reason) = match &result {
-        Ok(()) => (None, None),
-        Err(s) => (Some(s.outcome()), Some(s.to_string())),
+    let (mut stopped, mut stop_reason, mut stop_kind) = match &result {
+        Ok(()) => (None, None, StopKind::Completed),
+        Err(s) => (Some(s.outcome()), Some(s.to_string()), s.kind()),
     };
     if let Some(ev) = recorder
         .channel::<crate::record::messages::ProcedureEvent>()
@@ -186,6 +190,7 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
             None => {
                 stopped = Some(Outcome::Error);
                 stop_reason = Some(msg);
+                stop_kind = StopKind::TeardownFailed;
             }
             Some(r) => r.push_str(&format!(" ({msg})")),
         }
@@ -214,6 +219,7 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
         step_durations,
         instruments: session.identities_json(),
         log: None,
+        stop_kind,
         stop_reason: stop_reason.clone(),
     };
     log_results(&recorder, &evaluation);
@@ -232,6 +238,7 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
     session.stop_devices();
     let result = crate::record::metadata::RunResult {
         outcome: to_record_outcome(evaluation.verdict),
+        kind: stop_kind,
         reason: stop_reason.clone(),
         steps_passed: evaluation
             .requirements
@@ -257,6 +264,7 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
         Err(e) => {
             // The log could not be finished: the run cannot be signed off.
             verdict = Outcome::Error;
+            stop_kind = StopKind::LogFailed;
             stop_reason = Some(format!("the run log could not be finished: {e}"));
         }
     }
@@ -267,6 +275,7 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
         dir,
         verdict,
         evaluation,
+        stop_kind,
         stop_reason,
         wall: t0.elapsed(),
         motion,
@@ -287,6 +296,14 @@ pub enum Stop {
 }
 
 impl Stop {
+    /// The stable kind of a run stopped by this.
+    pub fn kind(&self) -> StopKind {
+        match self {
+            Stop::Bench(e) => e.kind(),
+            Stop::Panic(_) => StopKind::InternalError,
+        }
+    }
+
     /// The outcome of a run stopped by this.
     pub fn outcome(&self) -> Outcome {
         match self {
@@ -329,21 +346,21 @@ async fn body(
     clock: &mut StepClock,
 ) -> Result<(), BenchError> {
     tokio::select! {
-        r = session.connect(cfg, recorder) => r.map_err(BenchError::Connect)?,
+        r = session.connect(cfg, recorder) => r?,
         _ = shutdown.recv() => return Err(BenchError::Aborted),
     }
     write_station(recorder, cfg, session, operator_name)?;
     let mut links = session.link_watch();
     let Some(bench) = session.bench.as_mut() else {
-        return Err(BenchError::Connect("the bench is not connected".into()));
+        return Err(ConnectError::Gimbal(DriveError::NotConnected).into());
     };
     let progress = ProgressUi::new(opts.progress, opts.step_lines);
     let events = recorder
         .channel::<crate::record::messages::ProcedureEvent>()
-        .map_err(|e| BenchError::Record(e.to_string()))?;
+        .map_err(BenchError::record)?;
     let meas_channel = recorder
         .channel_on::<MeasurementRecord>(MeasurementRecord::TOPIC)
-        .map_err(|e| BenchError::Record(e.to_string()))?;
+        .map_err(BenchError::record)?;
     let mut step_index = 0u32;
     let mut on_progress = |p: &Progress, m: Option<&Measurement>| {
         progress.update(p);
@@ -397,9 +414,11 @@ async fn body(
     result?;
     if !recorder.health().is_ok() {
         let health = recorder.health();
-        return Err(BenchError::Record(match health.failure {
-            Some(why) => format!("the run log failed: {why}"),
-            None => format!("the run log dropped {} messages", health.dropped),
+        return Err(BenchError::record(match health.failure {
+            Some(reason) => crate::record::RecordError::WriterFailed { reason },
+            None => crate::record::RecordError::Dropped {
+                count: health.dropped,
+            },
         }));
     }
     Ok(())
@@ -425,7 +444,7 @@ pub(crate) fn write_station(
             operator: Some(operator.to_string()),
             instruments,
         })
-        .map_err(|e| BenchError::Record(e.to_string()))
+        .map_err(BenchError::record)
 }
 
 pub(crate) fn write_run_metadata(

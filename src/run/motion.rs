@@ -59,7 +59,8 @@ impl GimbalMotion {
 fn bench_error(shaft: ShaftId, e: DriveError) -> BenchError {
     BenchError::Axis {
         axis: axis_key(shaft),
-        reason: e.to_string(),
+        kind: e.stop_kind(),
+        source: Box::new(e),
     }
 }
 

@@ -8,8 +8,8 @@ use std::time::Duration;
 
 use tokio::sync::Mutex;
 
-use super::connect::{client_options, open_can};
-use super::guard::{DriveGuard, TeardownReport};
+use super::connect::{ConnectError, client_options, open_can};
+use super::guard::{DriveError, DriveGuard, TeardownReport};
 use super::link::LinkWatch;
 use super::motion::GimbalMotion;
 use super::progress::console_prompt;
@@ -46,14 +46,11 @@ impl Session {
         &mut self,
         cfg: &BenchConfig,
         recorder: &Recorder,
-    ) -> Result<(), String> {
+    ) -> Result<(), ConnectError> {
         let sim = cfg.backend == Backend::Sim;
         let scale = cfg.sim.as_ref().map_or(1.0, |s| s.time_scale.max(1.0));
         if sim {
-            self.devices = Some(
-                devices::start(cfg)
-                    .map_err(|e| format!("cannot start the simulated bench: {e}"))?,
-            );
+            self.devices = Some(devices::start(cfg)?);
         }
         let mut clients = BTreeMap::new();
         for (name, t) in &cfg.theodolites {
@@ -61,21 +58,16 @@ impl Session {
                 Some(d) => d.theodolites[name].path.display().to_string(),
                 None => t.port.clone().unwrap_or_default(),
             };
+            let failed = |identify, source| ConnectError::Theodolite {
+                name: name.clone(),
+                port: port.clone(),
+                identify,
+                source,
+            };
             let mut c = Client::open(&port, t.baud, client_options(t))
                 .await
-                .map_err(|e| {
-                    let hint = match crate::geocom::port::Address::parse(&port) {
-                        Ok(crate::geocom::port::Address::Tcp { .. }) => {
-                            "check the serial-device server, its network and its serial settings"
-                        }
-                        _ => "check the cable, the port and the baud rate",
-                    };
-                    format!("theodolite {name} on {port}: {e} ({hint})")
-                })?;
-            let info = c
-                .identify()
-                .await
-                .map_err(|e| format!("theodolite {name} on {port}: identify failed: {e}"))?;
+                .map_err(|e| failed(false, e))?;
+            let info = c.identify().await.map_err(|e| failed(true, e))?;
             self.identities.insert(name.clone(), info);
             self.ports.insert(name.clone(), port);
             clients.insert(name.clone(), c);
@@ -88,9 +80,7 @@ impl Session {
         let (master, tasks) = open_can(cfg, slcan_path.as_deref()).await?;
         self.master = Some((master.clone(), tasks));
         // Every CAN frame into the log.
-        let frames = recorder
-            .channel::<record::messages::CanFrame>()
-            .map_err(|e| e.to_string())?;
+        let frames = recorder.channel::<record::messages::CanFrame>()?;
         let mut rx = master.frame_records();
         let iface = match cfg.can.transport {
             CanTransport::Slcan => "slcan".to_string(),
@@ -130,8 +120,8 @@ impl Session {
         let guard = Arc::new(Mutex::new(DriveGuard::new(master.clone(), &gcfg)));
         self.drives = Some(guard.clone());
         let mut g = guard.lock().await;
-        g.connect(gcfg).await.map_err(|e| format!("gimbal: {e}"))?;
-        let gimbal = g.gimbal().ok_or("gimbal: not connected")?;
+        g.connect(gcfg).await?;
+        let gimbal = g.gimbal().ok_or(DriveError::NotConnected)?;
         for a in AxisId::ALL {
             let ax = gimbal.axis(a);
             self.drive_ids.push(serde_json::json!({
@@ -144,9 +134,7 @@ impl Session {
             }));
         }
         drop(g);
-        let status = recorder
-            .channel::<record::messages::AxisStatus>()
-            .map_err(|e| e.to_string())?;
+        let status = recorder.channel::<record::messages::AxisStatus>()?;
         let fault = match (
             cfg.sim.as_ref().and_then(|s| s.fault.as_ref()),
             &self.devices,
@@ -179,7 +167,7 @@ impl Session {
             }
             _ => None,
         };
-        let transforms = recorder.channel().map_err(|e| e.to_string())?;
+        let transforms = recorder.channel()?;
         let motion = FaultInjection::new(GimbalMotion::new(guard, status, transforms), fault);
         let operator = match &self.devices {
             Some(d) => Operator::Simulated {
@@ -192,15 +180,9 @@ impl Session {
             },
             None => Operator::Console(Box::new(console_prompt)),
         };
-        let exchanges = recorder
-            .channel::<record::messages::TheodoliteExchange>()
-            .map_err(|e| e.to_string())?;
-        let angles = recorder
-            .channel::<record::messages::AngleMeasurement>()
-            .map_err(|e| e.to_string())?;
-        let events = recorder
-            .channel::<record::messages::ProcedureEvent>()
-            .map_err(|e| e.to_string())?;
+        let exchanges = recorder.channel::<record::messages::TheodoliteExchange>()?;
+        let angles = recorder.channel::<record::messages::AngleMeasurement>()?;
+        let events = recorder.channel::<record::messages::ProcedureEvent>()?;
         let names: BTreeMap<String, String> = self
             .identities
             .iter()
@@ -235,7 +217,7 @@ impl Session {
                     outcome: None,
                 }),
             };
-            res.map_err(|e| BenchError::Record(e.to_string()))
+            res.map_err(BenchError::record)
         });
         self.bench = Some(HilBench::new(
             clients,

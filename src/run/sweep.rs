@@ -6,12 +6,14 @@ use std::fmt::Write as _;
 
 use shaftcal_sim::bench::ShaftId;
 
+use super::connect::ConnectError;
+use super::guard::DriveError;
 use super::record::{MeasurementRecord, to_record_outcome};
 use super::session::Session;
 use super::signals::Shutdown;
-use super::{RunError, catch_panics, new_run_folder, write_run_metadata, write_station};
+use super::{RunError, Stop, catch_panics, new_run_folder, write_run_metadata, write_station};
 use crate::config::BenchConfig;
-use crate::procedure::bench::{Bench, BenchError, StationId, Target};
+use crate::procedure::bench::{Bench, BenchError, StationId, StopKind, Target};
 use crate::procedure::measure::{Measurement, Role, Step};
 use crate::procedure::requirements::Outcome;
 use crate::record::{self, Recorder, RecorderOptions};
@@ -115,11 +117,17 @@ pub async fn ad_hoc_sweep(args: &crate::cli::SweepArgs) -> Result<SweepSummary, 
         Ok(()) => Outcome::Error,
     };
     let mut reason = result.as_ref().err().map(ToString::to_string);
+    let mut kind = result
+        .as_ref()
+        .err()
+        .map_or(StopKind::Completed, Stop::kind);
     if reason.is_none() && !problems.is_empty() {
         reason = Some(format!("teardown: {}", problems.join("; ")));
+        kind = StopKind::TeardownFailed;
     }
     let finished = recorder.finish(&record::metadata::RunResult {
         outcome: to_record_outcome(outcome),
+        kind,
         reason: reason.clone(),
         steps_passed: 0,
         steps_failed: 0,
@@ -166,18 +174,18 @@ impl SweepPlan<'_> {
         csv: &mut String,
     ) -> Result<(), BenchError> {
         tokio::select! {
-            r = session.connect(self.cfg, recorder) => r.map_err(BenchError::Connect)?,
+            r = session.connect(self.cfg, recorder) => r?,
             _ = shutdown.recv() => return Err(BenchError::Aborted),
         }
         write_station(recorder, self.cfg, session, &self.cfg.station.operator)?;
         let meas = recorder
             .channel_on::<MeasurementRecord>(MeasurementRecord::TOPIC)
-            .map_err(|e| BenchError::Record(e.to_string()))?;
+            .map_err(BenchError::record)?;
         let mut links = session.link_watch();
         let bench = session
             .bench
             .as_mut()
-            .ok_or_else(|| BenchError::Connect("the bench is not connected".into()))?;
+            .ok_or_else(|| BenchError::from(ConnectError::Gimbal(DriveError::NotConnected)))?;
         let target = station_target(self.station);
         for (k, &p) in self.positions.iter().enumerate() {
             let step = async {
@@ -221,7 +229,7 @@ impl SweepPlan<'_> {
                 red.index.to_degrees() * 3600.0
             );
             meas.log(&MeasurementRecord(m))
-                .map_err(|e| BenchError::Record(e.to_string()))?;
+                .map_err(BenchError::record)?;
         }
         Ok(())
     }

@@ -8,7 +8,9 @@ use shaftcal_sim::theodolite::{Face, observe};
 
 use super::world::World;
 use crate::config::BenchConfig;
-use crate::procedure::bench::{Bench, BenchError, FacePair, InsAlignment, StationId, Target};
+use crate::procedure::bench::{
+    Bench, BenchError, FacePair, InsAlignment, StationError, StationId, Target,
+};
 
 /// A bench made of the simulated world alone.
 #[derive(Debug)]
@@ -48,19 +50,10 @@ impl Bench for DirectSim {
             let e = self.world.set_up(&name, station, set > 0);
             let d = sighting
                 .direction(&self.shafts)
-                .ok_or_else(|| BenchError::Theodolite {
-                    instrument: name.clone(),
-                    station: station.key(),
-                    reason: "target not in view".into(),
-                })?;
+                .ok_or_else(|| BenchError::station(&name, station, StationError::NotInView))?;
             let mut read = |face| -> Result<(f64, f64), BenchError> {
-                let (hz, v) = observe(&d, face, &e, e.residual_tilt).ok_or_else(|| {
-                    BenchError::Theodolite {
-                        instrument: name.clone(),
-                        station: station.key(),
-                        reason: "line of sight at the zenith".into(),
-                    }
-                })?;
+                let (hz, v) = observe(&d, face, &e, e.residual_tilt)
+                    .ok_or_else(|| BenchError::station(&name, station, StationError::AtZenith))?;
                 let sz = e.sigma / v.sin().abs().max(1e-3);
                 Ok((hz + self.world.gauss(sz), v + self.world.gauss(e.sigma)))
             };

@@ -13,7 +13,9 @@ use tokio::io::{AsyncRead, AsyncWrite};
 
 use super::world::World;
 use crate::geocom::{Client, Exchange, InclineMode, NoOperator, TwoFace};
-use crate::procedure::bench::{Bench, BenchError, FacePair, InsAlignment, StationId, Target};
+use crate::procedure::bench::{
+    Bench, BenchError, FacePair, InsAlignment, StationError, StationId, Target,
+};
 
 /// The motion side of the bench: move a shaft and wait until it settles.
 pub trait Motion {
@@ -176,26 +178,18 @@ where
         target: Target,
         sets: u32,
     ) -> Result<Vec<FacePair>, BenchError> {
-        let name =
-            self.stations
-                .get(station.key())
-                .cloned()
-                .ok_or_else(|| BenchError::Theodolite {
-                    instrument: String::new(),
-                    station: station.key(),
-                    reason: "no theodolite is assigned to this station".into(),
-                })?;
+        let name = self
+            .stations
+            .get(station.key())
+            .cloned()
+            .ok_or_else(|| BenchError::station("", station, StationError::NotAssigned))?;
         let mut pairs = Vec::new();
         for set in 0..sets.max(1) {
             self.place(&name, station, target, set).await?;
             let client = self
                 .theodolites
                 .get_mut(&name)
-                .ok_or_else(|| BenchError::Theodolite {
-                    instrument: name.clone(),
-                    station: station.key(),
-                    reason: "not connected".into(),
-                })?;
+                .ok_or_else(|| BenchError::station(&name, station, StationError::NotConnected))?;
             let t0 = std::time::Instant::now();
             let result = client
                 .measure_two_face(InclineMode::Measure, &mut NoOperator)
@@ -205,7 +199,8 @@ where
             let reading = result.map_err(|e| BenchError::Theodolite {
                 instrument: name.clone(),
                 station: station.key(),
-                reason: e.to_string(),
+                kind: e.stop_kind(),
+                source: Box::new(e),
             })?;
             pairs.push(FacePair {
                 hz1: reading.face_one.hz,

@@ -200,7 +200,7 @@ fn summary(header: &RunHeader, e: &Evaluation) -> Markup {
                 Outcome::Indeterminate => p { b { "A measured value lies within the guard band of its limit: neither accepted nor rejected." } }
             }
             @if let Some(why) = &header.stop_reason {
-                p { "Why the run stopped: " (why) }
+                p { "Why the run stopped (" code { (header.stop_kind.as_str()) } "): " (why) }
             }
             @if !failed.is_empty() {
                 ul class="failed" {

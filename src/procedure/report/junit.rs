@@ -24,6 +24,7 @@ use crate::procedure::coverage::step_number;
 use crate::procedure::evaluate::Evaluation;
 use crate::procedure::measure::Step;
 use crate::procedure::requirements::{Outcome, Requirement};
+use crate::record::messages::StopKind;
 
 /// Characters XML 1.0 cannot carry, even escaped, replaced by U+FFFD.
 fn xml_chars(s: &str) -> String {
@@ -112,13 +113,16 @@ fn secs(v: f64) -> String {
     format!("{:.3}", if v.is_finite() && v > 0.0 { v } else { 0.0 })
 }
 
-/// The failure or error element of a requirement, if it did not pass: `(element, type)`.
-fn verdict_of(r: &Requirement) -> Option<(&'static str, &'static str)> {
+/// The failure or error element of a requirement, if it did not pass: `(element, type)`. A
+/// requirement left unmeasured by a run that stopped carries the run's stop kind as its type
+/// (`heartbeat_lost`, `theodolite_timeout`, ...).
+fn verdict_of(r: &Requirement, stop: StopKind) -> Option<(&'static str, &'static str)> {
     let incomplete = r.detail.contains("incomplete sweep");
     match r.outcome {
         Outcome::Pass => None,
         Outcome::Fail => Some(("failure", "out_of_limit")),
         Outcome::Error if incomplete => Some(("error", "incomplete_sweep")),
+        Outcome::Error if stop != StopKind::Completed => Some(("error", stop.as_str())),
         Outcome::Error => Some(("error", "not_measured")),
         Outcome::Aborted => Some(("error", "aborted")),
         // A failure, not an error: the measurement worked and the unit is not accepted, which is
@@ -166,6 +170,7 @@ pub fn junit_xml(header: &RunHeader, e: &Evaluation) -> io::Result<String> {
         props.push(("log_file", l.name.clone()));
         props.push(("log_sha256", l.sha256.clone()));
     }
+    props.push(("stop_kind", header.stop_kind.as_str().into()));
     if let Some(why) = &header.stop_reason {
         props.push(("stop_reason", why.clone()));
     }
@@ -234,7 +239,7 @@ pub fn junit_xml(header: &RunHeader, e: &Evaluation) -> io::Result<String> {
                         ("classname", classname.as_str()),
                         ("time", t.as_str()),
                     ]);
-                    match verdict_of(r) {
+                    match verdict_of(r, header.stop_kind) {
                         None => {
                             el.write_empty()?;
                         }

@@ -20,6 +20,7 @@ use super::evaluate::Evaluation;
 use super::measure::{Measurement, Step};
 use super::requirements::Outcome;
 use crate::config::BenchConfig;
+use crate::record::messages::StopKind;
 
 pub use compensation::{CompensationTable, compensation_toml};
 pub use html::html;
@@ -61,6 +62,8 @@ pub struct RunHeader {
     /// The run's log, once it is finished (the copy of the reports inside the log cannot carry
     /// the log's own hash).
     pub log: Option<LogFile>,
+    /// How the run ended (`completed` when every step ran).
+    pub stop_kind: StopKind,
     /// Why the run stopped early, if it did.
     pub stop_reason: Option<String>,
     /// What the plan predicted for this configuration, next to what the run achieved.
