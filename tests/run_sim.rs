@@ -72,6 +72,35 @@ fn events(dir: &Path) -> Vec<String> {
         .collect()
 }
 
+/// The operator was asked once per set-up, first pointing, re-levelling and INS adjustment (not
+/// once per reading), each prompt numbered "k of N" with N what `shaftcal plan` counts, and the
+/// run asked exactly N (the default unit needs the two alignment attempts the plan counts on).
+fn assert_one_prompt_per_operator_task(cfg: &Path, dir: &Path) {
+    let plan = Command::new(bin())
+        .args(["plan", "--json"])
+        .arg(cfg)
+        .output()
+        .unwrap();
+    let plan: serde_json::Value = serde_json::from_slice(&plan.stdout).unwrap();
+    let n = plan["plan"]["operator_prompts"].as_u64().unwrap();
+    let tasks: Vec<String> = events(dir)
+        .into_iter()
+        .filter(|t| t.contains("operator task "))
+        .collect();
+    assert_eq!(tasks.len() as u64, n, "{tasks:#?}");
+    for (k, t) in tasks.iter().enumerate() {
+        assert!(
+            t.contains(&format!("operator task {} of {n}: ", k + 1)),
+            "{t}"
+        );
+    }
+    let set_ups = tasks.iter().filter(|t| t.contains(": set up ")).count();
+    assert_eq!(set_ups, plan["plan"]["setups"].as_array().unwrap().len());
+    // Far fewer than the sightings (one prompt per reading was 269).
+    let sightings = report(dir)["measurements"].as_array().unwrap().len() as u64;
+    assert!(3 * n < sightings, "{n} prompts for {sightings} sightings");
+}
+
 fn assert_log_healthy_with_measurements(dir: &Path) -> usize {
     let doctor = shaftcal::record::doctor(dir.join("run.mcap")).unwrap();
     assert!(doctor.is_healthy(), "{doctor}");
@@ -120,6 +149,7 @@ fn default_unit_passes_and_its_log_reanalyses_identically() {
     assert_eq!(code, 0, "{out}");
     assert!(out.contains("VERDICT: PASS"), "{out}");
     assert_stop_kind(&dir, "completed");
+    assert_one_prompt_per_operator_task(&cfg, &dir);
     assert!(
         out.contains("results: run SIM-0001-"),
         "stored in the results: {out}"

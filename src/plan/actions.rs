@@ -10,6 +10,8 @@ use crate::config::BenchConfig;
 use crate::procedure::acquire::{held_out_azimuths_deg, held_out_pitches_deg};
 use crate::procedure::bench::{StationId, Target};
 use crate::procedure::measure::{Role, Step};
+pub use crate::procedure::setups::carriers;
+use crate::procedure::setups::{Placement, Placements, operator_tasks};
 
 /// The three shafts in the order of the acquisition's shaft vector (β, γ, θ).
 pub const SHAFTS: [ShaftId; 3] = [
@@ -95,29 +97,12 @@ pub struct Planned {
     pub action: Action,
 }
 
-/// The shafts a target is carried on: reading it needs them still.
-pub fn carriers(target: Target) -> &'static [ShaftId] {
-    match target {
-        Target::PPlusX | Target::PTop => &[ShaftId::InsAzimuth],
-        Target::C1PlusX | Target::C1PlusY | Target::MTop => {
-            &[ShaftId::StarAzimuth, ShaftId::StarPitch]
-        }
-        // C2 is on the INS case, F and the other station on the bench; the liquid horizon is
-        // under the pentaprism.
-        Target::C2PlusX
-        | Target::C2PlusY
-        | Target::TargetF
-        | Target::Mutual(_)
-        | Target::LiquidHorizon => &[],
-    }
-}
-
 /// Builds the action list the way `Acquisition` walks the bench.
 struct Walker<'a> {
     cfg: &'a BenchConfig,
     shafts: [f64; 3],
     sighted: bool,
-    placed: std::collections::BTreeMap<String, (StationId, Target)>,
+    placed: Placements,
     out: Vec<Planned>,
 }
 
@@ -149,9 +134,9 @@ impl Walker<'_> {
             .get(station.key())
             .cloned()
             .unwrap_or_default();
-        match self.placed.get(&instrument) {
-            Some(&(s, t)) if s == station && t == target => {}
-            Some(&(s, _)) if s == station => self.push(
+        match self.placed.next(&instrument, station, target, self.shafts) {
+            Placement::Stays => {}
+            Placement::Point | Placement::Repoint => self.push(
                 step,
                 Action::Point {
                     instrument: instrument.clone(),
@@ -159,7 +144,7 @@ impl Walker<'_> {
                     target,
                 },
             ),
-            _ => self.push(
+            Placement::SetUp => self.push(
                 step,
                 Action::SetUp {
                     instrument: instrument.clone(),
@@ -168,7 +153,6 @@ impl Walker<'_> {
                 },
             ),
         }
-        self.placed.insert(instrument.clone(), (station, target));
         self.push(
             step,
             Action::Sight {
@@ -330,6 +314,32 @@ pub fn actions(cfg: &BenchConfig, alignment_attempts: u32) -> Vec<Planned> {
     w.offsets(true);
     w.shafts(Step::Repeat, [0.0; 3]);
     w.out
+}
+
+/// How many times a run of these actions asks the operator for something: a set-up, a first
+/// pointing at a station (later ones the instrument makes by itself, see
+/// [`crate::procedure::setups`]), a re-levelling between sets, the INS adjustment. The run's
+/// prompts say "k of N" with this N.
+pub fn operator_prompts(actions: &[Planned]) -> u32 {
+    let mut placed = Placements::default();
+    actions
+        .iter()
+        .map(|p| match &p.action {
+            Action::Sight {
+                instrument,
+                station,
+                target,
+                sets,
+                shafts_deg,
+                ..
+            } => operator_tasks(
+                placed.next(instrument, *station, *target, *shafts_deg),
+                *sets,
+            ),
+            Action::AdjustIns => 1,
+            _ => 0,
+        })
+        .sum()
 }
 
 /// The alignment attempts a plan counts on: one to measure the case as mounted and one to

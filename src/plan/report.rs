@@ -93,6 +93,9 @@ pub struct PlanReport {
     pub alignment_attempts: u32,
     /// The set-ups in order.
     pub setups: Vec<SetUpLine>,
+    /// How many times the run asks the operator for something (set-ups, first pointings at a
+    /// station, re-levellings, the INS adjustment): the N of the run's "operator task k of N".
+    pub operator_prompts: u32,
     /// The steps in order.
     pub steps: Vec<StepLine>,
     /// The run.
@@ -221,6 +224,7 @@ impl PlanReport {
             assumptions,
             alignment_attempts: plan.alignment_attempts,
             setups,
+            operator_prompts: super::actions::operator_prompts(&plan.actions),
             steps,
             totals,
             wire,
@@ -236,7 +240,12 @@ impl PlanReport {
         for a in &self.assumptions {
             let _ = writeln!(o, "  - {a}");
         }
-        let _ = writeln!(o, "\nSet-ups ({}):", self.setups.len());
+        let _ = writeln!(
+            o,
+            "\nSet-ups ({}); the operator is asked {} times in all (set-ups, first pointings at a station, re-levellings, the INS adjustment):",
+            self.setups.len(),
+            self.operator_prompts
+        );
         for s in &self.setups {
             let _ = writeln!(
                 o,

@@ -10,4 +10,5 @@ pub mod predict;
 pub mod reduce;
 pub mod report;
 pub mod requirements;
+pub mod setups;
 pub mod uncertainty;

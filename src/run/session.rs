@@ -219,13 +219,18 @@ impl Session {
             };
             res.map_err(BenchError::record)
         });
-        self.bench = Some(HilBench::new(
-            clients,
-            cfg.stations.clone(),
-            operator,
-            motion,
-            record,
-        ));
+        use crate::plan::actions::{actions, expected_alignment_attempts, operator_prompts};
+        let planned = operator_prompts(&actions(cfg, expected_alignment_attempts(cfg)));
+        let a = &cfg.axes;
+        let park = [
+            a.ins_azimuth.park_deg,
+            a.star_azimuth.park_deg,
+            a.star_pitch.park_deg,
+        ];
+        self.bench = Some(
+            HilBench::new(clients, cfg.stations.clone(), operator, motion, record)
+                .with_plan(planned, park),
+        );
         Ok(())
     }
 

@@ -3,7 +3,7 @@
 //! the pseudo-terminals of the simulated devices and the operator is simulated; with
 //! `backend = "hardware"` they are the configured ports and the operator answers prompts.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::future::Future;
 use std::sync::{Arc, Mutex, PoisonError};
 
@@ -16,6 +16,7 @@ use crate::geocom::{Client, Exchange, InclineMode, NoOperator, TwoFace};
 use crate::procedure::bench::{
     Bench, BenchError, FacePair, InsAlignment, StationError, StationId, Target,
 };
+use crate::procedure::setups::{Placement, Placements};
 
 /// The motion side of the bench: move a shaft and wait until it settles.
 pub trait Motion {
@@ -81,6 +82,25 @@ pub struct HilBench<T, M> {
     motion: M,
     record: RecordSink,
     measuring: std::time::Duration,
+    /// Where each instrument stands ([`Placements`]: the rule the plan counts by).
+    placements: Placements,
+    /// The commanded shaft angles (β, γ, θ), degrees.
+    shafts: [f64; 3],
+    /// The face-I direction (Hz, V) each instrument last read of each target, radians.
+    directions: HashMap<(String, Target), (f64, f64)>,
+    /// The step under way, for the prompts.
+    step: String,
+    /// Operator tasks asked so far, and how many the plan counts on.
+    asked: u32,
+    planned: Option<u32>,
+}
+
+/// Something the bench needs the operator for before a sighting.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Task {
+    SetUp,
+    Point,
+    Relevel { set: u32, sets: u32 },
 }
 
 impl<T, M> HilBench<T, M>
@@ -103,6 +123,41 @@ where
             motion,
             record,
             measuring: std::time::Duration::ZERO,
+            placements: Placements::default(),
+            shafts: [0.0; 3],
+            directions: HashMap::new(),
+            step: String::new(),
+            asked: 0,
+            planned: None,
+        }
+    }
+
+    /// The number of operator tasks the plan counts on (`plan::actions::operator_prompts`),
+    /// shown as "k of N" in every prompt; `park_deg` are the shafts' starting angles (β, γ, θ).
+    pub fn with_plan(mut self, planned: u32, park_deg: [f64; 3]) -> Self {
+        self.planned = Some(planned);
+        self.shafts = park_deg;
+        self
+    }
+
+    /// Operator tasks asked so far (set-ups, first pointings, re-levellings, INS adjustments).
+    pub fn operator_tasks(&self) -> u32 {
+        self.asked
+    }
+
+    /// "6 INS azimuth shaft, operator task 3 of 41: " (or "3 (41 planned)" past the plan).
+    fn task_heading(&mut self) -> String {
+        self.asked += 1;
+        let k = self.asked;
+        let count = match self.planned {
+            Some(n) if k <= n => format!("{k} of {n}"),
+            Some(n) => format!("{k} ({n} planned)"),
+            None => k.to_string(),
+        };
+        if self.step.is_empty() {
+            format!("operator task {count}: ")
+        } else {
+            format!("{}, operator task {count}: ", self.step)
         }
     }
 
@@ -116,39 +171,73 @@ where
         &self.motion
     }
 
-    async fn place(
+    /// Ask the operator for `task` (the simulated operator does it), recorded in the log.
+    async fn perform(
+        &mut self,
+        task: Task,
+        name: &str,
+        station: StationId,
+        target: Target,
+    ) -> Result<(), BenchError> {
+        let what = match task {
+            Task::SetUp => format!(
+                "set up {name} at station {} and set it on {}",
+                station.key(),
+                target.describe()
+            ),
+            Task::Point => format!(
+                "point {name} (at station {}) on {}",
+                station.key(),
+                target.describe()
+            ),
+            Task::Relevel { set, sets } => format!(
+                "re-level {name} at station {} and set it on {} again (set {} of {sets})",
+                station.key(),
+                target.describe(),
+                set + 1
+            ),
+        };
+        let msg = format!("{}{what}.", self.task_heading());
+        (self.record)(BenchRecord::Operator(msg.clone()))?;
+        match &mut self.operator {
+            Operator::Simulated { world, instruments } => {
+                let relevel = matches!(task, Task::Relevel { .. });
+                place_simulated(world, instruments, name, station, target, relevel);
+                Ok(())
+            }
+            Operator::Console(ask) => ask(msg).await,
+        }
+    }
+
+    /// Turn an instrument, still at its station, back onto a target it read there before.
+    async fn repoint(
         &mut self,
         name: &str,
         station: StationId,
         target: Target,
-        set: u32,
     ) -> Result<(), BenchError> {
         match &mut self.operator {
             Operator::Simulated { world, instruments } => {
-                let mut w = world.lock().unwrap_or_else(PoisonError::into_inner);
-                let errors = w.set_up(name, station, set > 0);
-                let sighting = w.sighting(station, target);
-                if let Some(t) = instruments.get(name) {
-                    super::world::apply_set_up(t, &errors, Some(sighting));
-                }
+                // The simulated instrument is turned onto the target's sighting (the set-up,
+                // unchanged, draws nothing).
+                place_simulated(world, instruments, name, station, target, false);
                 Ok(())
             }
-            Operator::Console(ask) => {
-                let msg = if set == 0 {
-                    format!(
-                        "Set up {name} at station {} and set it on {}; press Enter when ready.",
-                        station.key(),
-                        target.describe()
-                    )
-                } else {
-                    format!(
-                        "Re-level {name} at {} and set it on {} again; press Enter.",
-                        station.key(),
-                        target.describe()
-                    )
+            Operator::Console(_) => {
+                let Some(&(hz, v)) = self.directions.get(&(name.to_string(), target)) else {
+                    return self.perform(Task::Point, name, station, target).await;
                 };
-                (self.record)(BenchRecord::Operator(msg.clone()))?;
-                ask(msg).await
+                let client = self.theodolites.get_mut(name).ok_or_else(|| {
+                    BenchError::station(name, station, StationError::NotConnected)
+                })?;
+                let r = client.position(hz, v).await;
+                self.flush_exchanges(name)?;
+                r.map_err(|e| BenchError::Theodolite {
+                    instrument: name.to_string(),
+                    station: station.key(),
+                    kind: e.stop_kind(),
+                    source: Box::new(e),
+                })
             }
         }
     }
@@ -164,6 +253,23 @@ where
             }
         }
         Ok(())
+    }
+}
+
+/// The simulated operator's set-up (or re-levelling) of `name` at `station` on `target`.
+fn place_simulated(
+    world: &Mutex<World>,
+    instruments: &BTreeMap<String, SimTheodolite>,
+    name: &str,
+    station: StationId,
+    target: Target,
+    relevel: bool,
+) {
+    let mut w = world.lock().unwrap_or_else(PoisonError::into_inner);
+    let errors = w.set_up(name, station, relevel);
+    let sighting = w.sighting(station, target);
+    if let Some(t) = instruments.get(name) {
+        super::world::apply_set_up(t, &errors, Some(sighting));
     }
 }
 
@@ -184,8 +290,19 @@ where
             .cloned()
             .ok_or_else(|| BenchError::station("", station, StationError::NotAssigned))?;
         let mut pairs = Vec::new();
-        for set in 0..sets.max(1) {
-            self.place(&name, station, target, set).await?;
+        let sets = sets.max(1);
+        let placement = self.placements.next(&name, station, target, self.shafts);
+        for set in 0..sets {
+            match (set, placement) {
+                (0, Placement::Stays) => {}
+                (0, Placement::Repoint) => self.repoint(&name, station, target).await?,
+                (0, Placement::Point) => self.perform(Task::Point, &name, station, target).await?,
+                (0, Placement::SetUp) => self.perform(Task::SetUp, &name, station, target).await?,
+                _ => {
+                    self.perform(Task::Relevel { set, sets }, &name, station, target)
+                        .await?
+                }
+            }
             let client = self
                 .theodolites
                 .get_mut(&name)
@@ -202,6 +319,12 @@ where
                 kind: e.stop_kind(),
                 source: Box::new(e),
             })?;
+            if set == 0 {
+                self.directions.insert(
+                    (name.clone(), target),
+                    (reading.face_one.hz, reading.face_one.v),
+                );
+            }
             pairs.push(FacePair {
                 hz1: reading.face_one.hz,
                 v1: reading.face_one.v,
@@ -219,17 +342,20 @@ where
     }
 
     async fn move_shaft(&mut self, shaft: ShaftId, deg: f64) -> Result<f64, BenchError> {
-        self.motion.move_to(shaft, deg).await
+        let actual = self.motion.move_to(shaft, deg).await?;
+        self.shafts[crate::plan::actions::shaft_index(shaft)] = deg;
+        Ok(actual)
     }
 
     async fn adjust_ins(&mut self, measured: InsAlignment) -> Result<(), BenchError> {
         use shaftcal_sim::model::rot::rad_to_as;
         let msg = format!(
-            "Adjust the INS case by roll {:+.1}\", pitch {:+.1}\", heading {:+.1}\" (take out the measured misalignment).",
+            "adjust the INS case by roll {:+.1}\", pitch {:+.1}\", heading {:+.1}\" (take out the measured misalignment).",
             -rad_to_as(measured.roll),
             -rad_to_as(measured.pitch),
             -rad_to_as(measured.heading)
         );
+        let msg = format!("{}{msg}", self.task_heading());
         (self.record)(BenchRecord::Operator(msg.clone()))?;
         match &mut self.operator {
             Operator::Simulated { world, .. } => {
@@ -239,11 +365,12 @@ where
                     .adjust_ins(measured);
                 Ok(())
             }
-            Operator::Console(ask) => ask(format!("{msg} Press Enter when done.")).await,
+            Operator::Console(ask) => ask(msg).await,
         }
     }
 
-    async fn step_boundary(&mut self, _step: &str) -> Result<(), BenchError> {
+    async fn step_boundary(&mut self, step: &str) -> Result<(), BenchError> {
+        self.step = step.to_string();
         let names: Vec<String> = self.theodolites.keys().cloned().collect();
         for n in names {
             self.flush_exchanges(&n)?;
