@@ -33,6 +33,10 @@ pub enum Command {
         /// Operator name (overrides the configuration's).
         #[arg(long)]
         operator: Option<String>,
+        /// The serial number of the unit under test (overrides `[unit] serial`): one bench
+        /// configuration for every unit.
+        #[arg(long)]
+        serial: Option<String>,
         /// No progress bars (for logs and CI).
         #[arg(long, short)]
         quiet: bool,

@@ -32,9 +32,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             config,
             out,
             operator,
+            serial,
             quiet,
             live,
-        } => runtime()?.block_on(calibration_run(config, out, operator, quiet, live)),
+        } => runtime()?.block_on(calibration_run(config, out, operator, serial, quiet, live)),
         Command::Plan {
             config,
             json,
@@ -143,6 +144,7 @@ async fn calibration_run(
     config: std::path::PathBuf,
     out: Option<std::path::PathBuf>,
     operator: Option<String>,
+    serial: Option<String>,
     quiet: bool,
     live: Option<std::net::SocketAddr>,
 ) -> anyhow::Result<ExitCode> {
@@ -151,6 +153,7 @@ async fn calibration_run(
     let opts = shaftcal::run::RunOptions {
         out,
         operator,
+        serial,
         progress: !quiet && tty,
         step_lines: !quiet && !tty,
         live,

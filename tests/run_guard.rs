@@ -252,3 +252,55 @@ async fn probe_reports_a_drive_without_heartbeat_as_an_error() {
         }
     }
 }
+
+#[tokio::test(start_paused = true)]
+async fn a_drive_that_is_not_the_configured_one_is_refused_before_anything_is_written_to_it() {
+    let mut r = rig();
+    // The simulated drives report serial 0x5100_0000 + node and their device names.
+    let mut cfg = gimbal_config();
+    cfg.ins_azimuth.expect_serial = Some(0x5100_0001);
+    cfg.ins_azimuth.expect_device_name = Some("SimGimbal-INS-Azimuth".into());
+    cfg.star_pitch.expect_serial = Some(0x5100_0002);
+    let _ = sent_to(&mut r.frames, 3);
+    let err = r.guard.connect(cfg).await.unwrap_err();
+    assert_eq!(err.stop_kind(), StopKind::ConnectFailed, "{err}");
+    let text = err.to_string();
+    assert!(
+        text.contains("star_pitch") && text.contains("1358954499") && text.contains("1358954498"),
+        "{text}"
+    );
+    // Node 3 was only read: SDO uploads (initiate and segment requests, client command
+    // specifiers 2 and 3), no download.
+    for f in sent_to(&mut r.frames, 3) {
+        assert!(
+            f.id == 0x603 && matches!(f.data[0] >> 5, 2 | 3),
+            "written to the wrong drive: {f:?}"
+        );
+    }
+    assert_eq!(power(&r.drives, 3).await, PowerState::SwitchOnDisabled);
+    let rep = r.guard.teardown().await;
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    for n in 1..=3 {
+        assert_ne!(
+            power(&r.drives, n).await,
+            PowerState::OperationEnabled,
+            "{rep:?}"
+        );
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn the_configured_drives_connect() {
+    let mut r = rig();
+    let mut cfg = gimbal_config();
+    for (a, n, name) in [
+        (&mut cfg.ins_azimuth, 1, "SimGimbal-INS-Azimuth"),
+        (&mut cfg.star_azimuth, 2, "SimGimbal-Star-Azimuth"),
+        (&mut cfg.star_pitch, 3, "SimGimbal-Star-Pitch"),
+    ] {
+        a.expect_serial = Some(0x5100_0000 + n);
+        a.expect_device_name = Some(name.into());
+    }
+    r.guard.connect(cfg).await.unwrap();
+    r.guard.teardown().await;
+}

@@ -706,3 +706,71 @@ fn a_host_stall_is_recorded_and_loses_no_drive() {
     assert_eq!(out.status.code(), Some(0), "{all}");
     assert_eq!(report(&dir)["verdict"], "PASS");
 }
+
+/// The unit serial from the command line names the run, its reports and log; an instrument that
+/// is not the one the configuration names (here T2's serial number configured for T1) stops the
+/// run at the connect, before anything moves.
+#[test]
+fn the_serial_comes_from_the_command_line_and_a_wrong_instrument_refuses_to_start() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("wrong.toml");
+    let text = default_config().replacen(
+        "[theodolites.T1]",
+        "[theodolites.T1]\nserial = 362515\nmodel = \"TM30\"",
+        1,
+    );
+    assert_ne!(
+        text,
+        default_config(),
+        "the configuration has a [theodolites.T1] table"
+    );
+    std::fs::write(&cfg, text).unwrap();
+    let o = Command::new(bin())
+        .args([
+            "run",
+            cfg.to_str().unwrap(),
+            "--quiet",
+            "--serial",
+            "UNIT-0042",
+        ])
+        .arg("--out")
+        .arg(tmp.path())
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{out}");
+    let dir = run_folder(&out);
+    assert!(
+        dir.file_name()
+            .unwrap()
+            .to_string_lossy()
+            .starts_with("UNIT-0042-"),
+        "{out}"
+    );
+    let r = report(&dir);
+    assert_eq!(r["header"]["unit_serial"], "UNIT-0042");
+    assert_stop_kind(&dir, "connect_failed");
+    let why = r["header"]["stop_reason"].as_str().unwrap();
+    assert!(
+        why.contains("theodolite T1") && why.contains("362514") && why.contains("362515"),
+        "{why}"
+    );
+    assert!(r["measurements"].as_array().unwrap().is_empty());
+    // A serial that is not one is refused before anything starts.
+    let o = Command::new(bin())
+        .args([
+            "run",
+            cfg.to_str().unwrap(),
+            "--quiet",
+            "--serial",
+            "unit 42; rm",
+        ])
+        .arg("--out")
+        .arg(tmp.path())
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--serial"));
+}

@@ -140,6 +140,14 @@ pub struct TheodoliteConfig {
     /// on the simulated bench, else 1.4″ (a 1″-class instrument: 1″ for a direction in two faces).
     #[serde(default)]
     pub reading_sigma_as: Option<f64>,
+    /// The instrument's serial number (`CSV_GetInstrumentNo`, on its type plate): when given,
+    /// the run refuses to start with another instrument on this port.
+    #[serde(default)]
+    pub serial: Option<i64>,
+    /// The instrument's name (`CSV_GetInstrumentName`, e.g. `TM50`): when given, checked like
+    /// `serial`.
+    #[serde(default)]
+    pub model: Option<String>,
 }
 
 fn default_face_change_s() -> f64 {
@@ -270,6 +278,13 @@ pub struct AxisConfig {
     /// Park position, degrees.
     #[serde(default)]
     pub park_deg: f64,
+    /// The drive's serial number (0x1018:04): when given, the run refuses to start with another
+    /// drive at this node (nothing is enabled).
+    #[serde(default)]
+    pub serial: Option<u32>,
+    /// The drive's device name (0x1008): when given, checked like `serial`.
+    #[serde(default)]
+    pub device_name: Option<String>,
 }
 
 fn one() -> f64 {

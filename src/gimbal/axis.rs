@@ -52,6 +52,13 @@ pub struct AxisConfig {
     pub tpdo_period_ms: u16,
     /// Timeout for single state-machine transitions.
     pub transition_timeout_ms: u64,
+    /// The drive this axis must be (0x1018:04 serial, 0x1008 name), checked at connect before
+    /// anything is written to it; `None`: any.
+    #[serde(default)]
+    pub expect_serial: Option<u32>,
+    /// The device name (0x1008) the drive must report; `None`: any.
+    #[serde(default)]
+    pub expect_device_name: Option<String>,
 }
 
 impl AxisConfig {
@@ -74,6 +81,8 @@ impl AxisConfig {
             heartbeat_ms: 100,
             tpdo_period_ms: 10,
             transition_timeout_ms: 400,
+            expect_serial: None,
+            expect_device_name: None,
         }
     }
 
@@ -171,6 +180,22 @@ pub enum AxisError {
         /// 0x1000.
         device_type: u32,
     },
+    /// The drive at the node is not the one the configuration names: nothing was written to it.
+    #[error(
+        "{axis}: the drive at node {node} reports {what} {found:?}, the configuration expects {expected:?}: nothing was written to it; check that the right unit is mounted and the node ids are right"
+    )]
+    WrongDevice {
+        /// Axis.
+        axis: String,
+        /// Node.
+        node: NodeId,
+        /// Which identity field.
+        what: &'static str,
+        /// Configured.
+        expected: String,
+        /// Reported.
+        found: String,
+    },
     /// The drive is in Fault.
     #[error(
         "{axis}: drive fault {error_code:04X} ({}){}: the drive stopped; find the code in the drive's manual and clear its cause before the next run",
@@ -253,7 +278,9 @@ impl AxisError {
             | AxisError::Sweep(_)
             | AxisError::PlanOutsideDriveLimits { .. } => StopKind::MotionRefused,
             AxisError::Sdo(e) => e.stop_kind(),
-            AxisError::Pdo(_) | AxisError::NotCia402 { .. } => StopKind::ConnectFailed,
+            AxisError::Pdo(_) | AxisError::NotCia402 { .. } | AxisError::WrongDevice { .. } => {
+                StopKind::ConnectFailed
+            }
             AxisError::Fault { .. } | AxisError::FollowingError { .. } => StopKind::DriveFault,
             AxisError::HeartbeatLost { .. } => StopKind::HeartbeatLost,
             AxisError::LinkClosed { .. } => StopKind::CanLinkClosed,
@@ -357,6 +384,27 @@ impl Axis {
             serial: id[3],
         };
         let device_name = m.read_string(node, a(obj::DEVICE_NAME, 0)).await?;
+        let wrong = |what: &'static str, expected: String, found: String| AxisError::WrongDevice {
+            axis: cfg.name.clone(),
+            node,
+            what,
+            expected,
+            found,
+        };
+        if let Some(want) = cfg.expect_serial.filter(|w| *w != identity.serial) {
+            return Err(wrong(
+                "serial number (0x1018:04)",
+                want.to_string(),
+                identity.serial.to_string(),
+            ));
+        }
+        if let Some(want) = cfg
+            .expect_device_name
+            .as_ref()
+            .filter(|w| **w != device_name)
+        {
+            return Err(wrong("device name (0x1008)", want.clone(), device_name));
+        }
         let lo = m.read_i32(node, a(obj::SOFTWARE_POSITION_LIMIT, 1)).await?;
         let hi = m.read_i32(node, a(obj::SOFTWARE_POSITION_LIMIT, 2)).await?;
         let drive_limits = (lo != 0 || hi != 0).then_some((lo, hi));

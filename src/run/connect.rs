@@ -55,6 +55,22 @@ pub enum ConnectError {
         /// The driver's error.
         source: crate::geocom::Error,
     },
+    /// The instrument on the port is not the one the configuration names.
+    #[error(
+        "theodolite {name} on {port} reports {what} {found:?}, the configuration expects {expected:?}: check which instrument is on which port (or the serial in the configuration)"
+    )]
+    WrongInstrument {
+        /// Its name in the configuration.
+        name: String,
+        /// The port or address.
+        port: String,
+        /// Which identity field.
+        what: &'static str,
+        /// Configured.
+        expected: String,
+        /// Reported.
+        found: String,
+    },
     /// The configured CAN bit rate is not one an SLCAN adapter has.
     #[error(
         "CAN bitrate {0} is not one an SLCAN adapter can be set to: use 10000, 20000, 50000, 100000, 125000, 250000, 500000, 800000 or 1000000 (the drives' rate)"
@@ -123,6 +139,7 @@ impl ConnectError {
             ConnectError::Gimbal(e) => e.stop_kind(),
             ConnectError::Record(_) => StopKind::LogFailed,
             ConnectError::Sim(_)
+            | ConnectError::WrongInstrument { .. }
             | ConnectError::SlcanBitrate(_)
             | ConnectError::NoSlcanPort
             | ConnectError::NoInterface
@@ -140,6 +157,34 @@ impl From<ConnectError> for BenchError {
             source: Box::new(e),
         }
     }
+}
+
+/// Whether the instrument that identified itself as `info` on `port` is the one configured as
+/// `name` (`serial`, `model`).
+pub fn check_instrument(
+    name: &str,
+    port: &str,
+    t: &TheodoliteConfig,
+    info: &crate::geocom::InstrumentInfo,
+) -> Result<(), ConnectError> {
+    let wrong = |what, expected: String, found: String| ConnectError::WrongInstrument {
+        name: name.to_string(),
+        port: port.to_string(),
+        what,
+        expected,
+        found,
+    };
+    if let Some(want) = t.serial.filter(|w| *w != info.serial) {
+        return Err(wrong(
+            "serial number",
+            want.to_string(),
+            info.serial.to_string(),
+        ));
+    }
+    if let Some(want) = t.model.as_ref().filter(|w| **w != info.name) {
+        return Err(wrong("name", want.clone(), info.name.clone()));
+    }
+    Ok(())
 }
 
 /// The SLCAN `Sn` rate of a bit rate.

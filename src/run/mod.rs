@@ -51,6 +51,8 @@ pub struct RunOptions {
     pub out: Option<PathBuf>,
     /// Operator name (overrides the configuration's).
     pub operator: Option<String>,
+    /// The unit's serial number (overrides the configuration's `[unit] serial`).
+    pub serial: Option<String>,
     /// Show progress bars on the terminal.
     pub progress: bool,
     /// Print the current step as plain lines on standard error (when there are no bars).
@@ -103,6 +105,11 @@ pub enum RunError {
     /// The simulated devices could not be started.
     #[error("cannot start the simulated bench: {0} (are pseudo-terminals available? /dev/ptmx)")]
     Sim(std::io::Error),
+    /// The unit serial given on the command line is not one.
+    #[error(
+        "--serial {0:?}: give the unit's serial number: 1 to 64 letters, digits and - _ . / (as on its type plate)"
+    )]
+    Serial(String),
     /// The signal handlers could not be installed.
     #[error("cannot install the signal handlers: {0}")]
     Signals(std::io::Error),
@@ -122,7 +129,17 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
     // kill the process half-way through the teardown.
     let mut shutdown = Shutdown::install().map_err(RunError::Signals)?;
     let t0 = Instant::now();
-    let cfg = BenchConfig::from_file(config_path)?;
+    let mut cfg = BenchConfig::from_file(config_path)?;
+    if let Some(serial) = &opts.serial {
+        let ok = (1..=64).contains(&serial.len())
+            && serial
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_./".contains(c));
+        if !ok {
+            return Err(RunError::Serial(serial.clone()));
+        }
+        cfg.unit.serial = serial.clone();
+    }
     let config_bytes = std::fs::read(config_path).map_err(|source| RunError::Io {
         path: config_path.to_path_buf(),
         source,

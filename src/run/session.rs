@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use tokio::sync::Mutex;
 
-use super::connect::{ConnectError, client_options, open_can};
+use super::connect::{ConnectError, check_instrument, client_options, open_can};
 use super::guard::{DriveError, DriveGuard, TeardownReport};
 use super::link::LinkWatch;
 use super::motion::GimbalMotion;
@@ -68,6 +68,7 @@ impl Session {
                 .await
                 .map_err(|e| failed(false, e))?;
             let info = c.identify().await.map_err(|e| failed(true, e))?;
+            check_instrument(name, &port, t, &info)?;
             self.identities.insert(name.clone(), info);
             self.ports.insert(name.clone(), port);
             clients.insert(name.clone(), c);

@@ -344,6 +344,8 @@ pub fn gimbal_axis(name: &str, a: &AxisConfig) -> crate::gimbal::AxisConfig {
         position_window_counts: ((a.settle_window_as / 3600.0) * per_deg).max(1.0) as u32,
         settle_window_deg: a.settle_window_as / 3600.0,
         settle_dwell_ms: a.settle_dwell_ms,
+        expect_serial: a.serial,
+        expect_device_name: a.device_name.clone(),
         ..crate::gimbal::AxisConfig::ins_azimuth()
     }
 }
