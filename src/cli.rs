@@ -65,6 +65,13 @@ pub enum Command {
     /// The simulated bench.
     #[command(subcommand)]
     Sim(SimCommand),
+    /// List this machine's serial ports (USB vendor, product and serial; the stable
+    /// /dev/serial/by-id name to configure) and CAN interfaces (state and bit rate).
+    Ports {
+        /// JSON on stdout, for scripts.
+        #[arg(long)]
+        json: bool,
+    },
     /// Connect to every theodolite and drive of a configuration and print what each is.
     Probe {
         /// The bench configuration.

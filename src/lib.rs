@@ -24,6 +24,7 @@ pub mod gimbal;
 pub mod model_eval;
 pub mod plan;
 pub mod plot;
+pub mod ports;
 pub mod procedure;
 pub mod record;
 pub mod results;

@@ -75,6 +75,15 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             runtime()?.block_on(shaftcal::simbench::serve::run(cfg, opts))?;
             Ok(ExitCode::SUCCESS)
         }
+        Command::Ports { json } => {
+            let ports = shaftcal::ports::list();
+            if json {
+                println!("{}", serde_json::to_string_pretty(&ports)?);
+            } else {
+                print!("{}", ports.text());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Probe { config } => runtime()?.block_on(shaftcal::tools::probe(&config)),
         Command::Analyze { run, out } => shaftcal::tools::analyze(&run, out.as_deref()),
         Command::Mcap(McapCommand::Info { file }) => {

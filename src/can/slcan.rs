@@ -66,6 +66,34 @@ impl Bitrate {
         }
     }
 
+    /// Every rate, `S0` … `S8`.
+    pub const ALL: [Bitrate; 9] = [
+        Self::K10,
+        Self::K20,
+        Self::K50,
+        Self::K100,
+        Self::K125,
+        Self::K250,
+        Self::K500,
+        Self::K800,
+        Self::M1,
+    ];
+
+    /// The nominal rate, bit/s (`S7` as 800 kbit/s).
+    pub fn bps(self) -> u32 {
+        match self {
+            Self::K10 => 10_000,
+            Self::K20 => 20_000,
+            Self::K50 => 50_000,
+            Self::K100 => 100_000,
+            Self::K125 => 125_000,
+            Self::K250 => 250_000,
+            Self::K500 => 500_000,
+            Self::K800 => 800_000,
+            Self::M1 => 1_000_000,
+        }
+    }
+
     /// The bit rate for a bits-per-second value, if it is one of the standard codes.
     pub fn from_bps(bps: u32) -> Option<Self> {
         Some(match bps {

@@ -23,6 +23,12 @@ pub fn is_unavailable(e: &std::io::Error) -> bool {
     matches!(e.raw_os_error(), Some(19) | Some(97))
 }
 
+/// The bit rate `ifname` runs at, read over netlink (what `ip -details link show` prints);
+/// `None` for an interface without one (a virtual `vcan`).
+pub fn bitrate(ifname: &str) -> Result<Option<u32>, socketcan::Error> {
+    socketcan::CanInterface::open(ifname)?.bit_rate()
+}
+
 /// A SocketCAN interface (for example `can0`, `vcan0`).
 #[derive(Debug, Clone)]
 pub struct SocketCanBus {

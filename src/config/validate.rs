@@ -88,22 +88,32 @@ pub fn values(cfg: &BenchConfig) -> Result<(), Failure> {
         }
     }
     let c = &cfg.can;
-    let rates: &[u32] = match c.transport {
-        CanTransport::Slcan => &[125_000, 250_000, 500_000, 1_000_000],
-        CanTransport::Socketcan => &[
-            10_000, 20_000, 50_000, 125_000, 250_000, 500_000, 800_000, 1_000_000,
-        ],
-    };
-    if !rates.contains(&c.bitrate) {
-        let list: Vec<String> = rates.iter().map(u32::to_string).collect();
-        return fail(
+    match c.transport {
+        // An SLCAN adapter has the nine rates of its `S0`…`S8` commands.
+        CanTransport::Slcan if crate::can::slcan::Bitrate::from_bps(c.bitrate).is_none() => {
+            let list: Vec<String> = crate::can::slcan::Bitrate::ALL
+                .iter()
+                .map(|b| b.bps().to_string())
+                .collect();
+            return fail(
+                "can.bitrate",
+                format!(
+                    "{} bit/s is not a rate an SLCAN adapter can be set to: use one of {} (the drives' rate)",
+                    c.bitrate,
+                    list.join(", ")
+                ),
+            );
+        }
+        // A SocketCAN interface runs at whatever `ip link` set; the run reads it at connect and
+        // refuses a mismatch. Here only what CAN (ISO 11898) can be: 5 kbit/s … 1 Mbit/s.
+        CanTransport::Socketcan => int_range(
             "can.bitrate",
-            format!(
-                "{} bit/s is not a CANopen bit rate of this link: use one of {}",
-                c.bitrate,
-                list.join(", ")
-            ),
-        );
+            u64::from(c.bitrate),
+            5_000,
+            1_000_000,
+            "the CAN bit rate in bit/s (the drives' rate, as `ip link` sets the interface)",
+        )?,
+        CanTransport::Slcan => {}
     }
     let hb = heartbeat_period_ms();
     int_range(
@@ -618,12 +628,35 @@ mod tests {
     }
 
     #[test]
+    fn a_socketcan_link_takes_any_can_rate_and_an_slcan_link_its_commands_rates() {
+        let socketcan = |rate: &str| {
+            let text = include_str!("../../bench-configs/real-bench-template.toml").replacen(
+                "bitrate = 1000000 ",
+                &format!("bitrate = {rate} "),
+                1,
+            );
+            BenchConfig::from_toml(&text, "socketcan.toml").map(|c| c.can.bitrate)
+        };
+        // 83.333 kbit/s exists on real buses; the interface's own rate is checked at connect.
+        assert_eq!(socketcan("83333").unwrap(), 83_333);
+        for bad in ["4000", "2000000"] {
+            let e = socketcan(bad).unwrap_err().to_string();
+            assert!(e.contains("can.bitrate"), "{e}");
+        }
+        let e = with("can", "bitrate", "83333").unwrap_err().0;
+        assert!(e.contains("SLCAN") && e.contains("100000"), "{e}");
+    }
+
+    #[test]
     fn sane_variations_pass() {
         for (table, key, value) in [
             ("plan", "pitch_step_deg", "5.0"),
             ("plan", "azimuth_step_deg", "30.0"),
             ("can", "heartbeat_timeout_ms", "1000"),
             ("can", "bitrate", "500000"),
+            // Every rate of the SLCAN command set (S0 … S8), not only the usual four.
+            ("can", "bitrate", "100000"),
+            ("can", "bitrate", "800000"),
             ("axes.star_pitch", "velocity_deg_s", "1.0"),
             ("fixtures", "c1_squareness_as", "-3.5"),
             ("theodolites.T1", "port", "\"tcp://192.168.1.50:4001\""),

@@ -102,6 +102,18 @@ pub enum ConnectError {
         /// Why.
         source: BusError,
     },
+    /// The SocketCAN interface runs at another bit rate than the configured one.
+    #[error(
+        "SocketCAN interface {interface} runs at {actual} bit/s, the configuration says {configured} bit/s: set can.bitrate = {actual} if the drives run at it, else sudo ip link set {interface} down && sudo ip link set {interface} up type can bitrate {configured}"
+    )]
+    SocketcanBitrate {
+        /// The interface.
+        interface: String,
+        /// `can.bitrate`.
+        configured: u32,
+        /// What the interface reports.
+        actual: u32,
+    },
     /// The SocketCAN interface could not be opened.
     #[error(
         "SocketCAN interface {interface}: {source} (is it up? sudo ip link set {interface} up type can bitrate {bitrate})"
@@ -145,7 +157,8 @@ impl ConnectError {
             | ConnectError::NoInterface
             | ConnectError::SlcanPort { .. }
             | ConnectError::Slcan { .. }
-            | ConnectError::Socketcan { .. } => StopKind::ConnectFailed,
+            | ConnectError::Socketcan { .. }
+            | ConnectError::SocketcanBitrate { .. } => StopKind::ConnectFailed,
         }
     }
 }
@@ -237,6 +250,25 @@ pub async fn open_can(
         }
         CanTransport::Socketcan => {
             let interface = cfg.can.interface.clone().ok_or(ConnectError::NoInterface)?;
+            // The interface's rate is set with `ip link`; a virtual interface has none.
+            match crate::can::socketcan::bitrate(&interface) {
+                Ok(Some(actual)) if actual != cfg.can.bitrate => {
+                    return Err(ConnectError::SocketcanBitrate {
+                        interface,
+                        configured: cfg.can.bitrate,
+                        actual,
+                    });
+                }
+                Ok(Some(actual)) => {
+                    tracing::info!(%interface, bitrate = actual, "SocketCAN bit rate")
+                }
+                Ok(None) => {
+                    tracing::info!(%interface, "SocketCAN interface without a bit rate (virtual)")
+                }
+                Err(e) => {
+                    tracing::warn!(%interface, error = %e, "cannot read the SocketCAN bit rate")
+                }
+            }
             let bus = crate::can::socketcan::SocketCanBus::open(&interface).map_err(|source| {
                 ConnectError::Socketcan {
                     interface: interface.clone(),
