@@ -72,8 +72,11 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Connect to every theodolite and drive of a configuration and print what each is.
-    Probe {
+    /// Validate a configuration and connect read-only (identify every theodolite and drive;
+    /// nothing is enabled or moved): verify a bench before a unit is mounted. Exit status: 0
+    /// everything answered and is what the configuration names, 2 otherwise.
+    #[command(alias = "probe")]
+    Check {
         /// The bench configuration.
         config: PathBuf,
     },

@@ -84,7 +84,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Probe { config } => runtime()?.block_on(shaftcal::tools::probe(&config)),
+        Command::Check { config } => runtime()?.block_on(shaftcal::tools::probe(&config)),
         Command::Analyze { run, out } => shaftcal::tools::analyze(&run, out.as_deref()),
         Command::Mcap(McapCommand::Info { file }) => {
             let info = shaftcal::record::info(&file)?;

@@ -16,9 +16,11 @@ use crate::record::messages::{Estimate, Payload, StopKind};
 use crate::run::MeasurementRecord;
 use crate::run::connect::{can_link_name, client_options, open_can};
 
-/// `shaftcal probe CONFIG`: one JSON line per theodolite and per drive; exit 0 when everything
-/// answered, 2 otherwise. With `backend = "sim"` the simulated bench is started in-process and
-/// probed over its pseudo-terminals.
+/// `shaftcal check CONFIG` (also `probe`): validate the configuration, then connect read-only
+/// (identify every instrument and drive: nothing enabled, nothing moved) and print one JSON line
+/// per theodolite and per drive; exit 0 when everything answered and is the device the
+/// configuration names (`serial`, `model`, `device_name`), 2 otherwise. With `backend = "sim"`
+/// the simulated bench is started in-process and checked over its pseudo-terminals.
 pub async fn probe(config: &Path) -> anyhow::Result<ExitCode> {
     let cfg = BenchConfig::from_file(config)?;
     let devices = match cfg.backend {
@@ -34,10 +36,19 @@ pub async fn probe(config: &Path) -> anyhow::Result<ExitCode> {
             None => t.port.clone().unwrap_or_default(),
         };
         match crate::geocom::probe(&port, t.baud, client_options(t)).await {
-            Ok(info) => println!(
-                "{}",
-                serde_json::json!({"theodolite": name, "port": port, "info": info})
-            ),
+            Ok(info) => match crate::run::connect::check_instrument(name, &port, t, &info) {
+                Ok(()) => println!(
+                    "{}",
+                    serde_json::json!({"theodolite": name, "port": port, "info": info})
+                ),
+                Err(e) => {
+                    all_ok = false;
+                    println!(
+                        "{}",
+                        serde_json::json!({"theodolite": name, "port": port, "info": info, "error": e.to_string(), "kind": e.stop_kind()})
+                    );
+                }
+            },
             Err(e) => {
                 all_ok = false;
                 println!(
@@ -60,6 +71,7 @@ pub async fn probe(config: &Path) -> anyhow::Result<ExitCode> {
                 };
                 let (report, error) =
                     probe_drive(&master, node, cfg.can.heartbeat_timeout_ms).await;
+                let error = error.or_else(|| wrong_drive(axis, a, &report));
                 all_ok &= error.is_none();
                 println!(
                     "{}",
@@ -84,6 +96,30 @@ pub async fn probe(config: &Path) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::from(2)
     })
+}
+
+/// What is wrong with a drive that answered, against what the configuration names of it.
+fn wrong_drive(
+    axis: &str,
+    a: &crate::config::AxisConfig,
+    r: &crate::canopen::probe::NodeReport,
+) -> Option<String> {
+    let found_serial = r.identity.map(|i| i.serial);
+    if let Some(want) = a.serial.filter(|w| Some(*w) != found_serial) {
+        return Some(format!(
+            "{axis}: the drive at node {} reports serial number {}, the configuration expects {want}: check that the right unit is mounted and the node ids are right",
+            a.node_id,
+            found_serial.map_or_else(|| "none".to_string(), |s| s.to_string())
+        ));
+    }
+    match (&a.device_name, &r.device_name) {
+        (Some(want), found) if found.as_ref() != Some(want) => Some(format!(
+            "{axis}: the drive at node {} reports device name {:?}, the configuration expects {want:?}",
+            a.node_id,
+            found.as_deref().unwrap_or("")
+        )),
+        _ => None,
+    }
 }
 
 /// Probe one drive: its heartbeat period (0x1017) first, then identity and state, waiting for a

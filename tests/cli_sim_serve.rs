@@ -137,3 +137,48 @@ fn bad_config_is_located_and_nothing_starts() {
     assert!(err.contains(&format!("bad.toml:{line}:")), "{err}");
     assert!(err.contains("outside the star_pitch axis limits"), "{err}");
 }
+
+/// `check` names the devices that are not what the configuration says (T2's name, the pitch
+/// drive's serial number) and exits 2; the others pass; the right identities pass.
+#[test]
+fn check_refuses_devices_that_are_not_the_configured_ones() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(config()).unwrap();
+    let check = |text: String| {
+        let path = dir.path().join("bench.toml");
+        std::fs::write(&path, text).unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_shaftcal"))
+            .arg("check")
+            .arg(&path)
+            .stdin(Stdio::null())
+            .output()
+            .unwrap();
+        let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        (out.status.code(), lines)
+    };
+    let wrong = text
+        .replacen("[theodolites.T2]", "[theodolites.T2]\nmodel = \"TS60\"", 1)
+        .replacen("[axes.star_pitch]", "[axes.star_pitch]\nserial = 7", 1);
+    let (code, lines) = check(wrong);
+    assert_eq!(code, Some(2), "{lines:?}");
+    let errors: Vec<&str> = lines.iter().filter_map(|l| l["error"].as_str()).collect();
+    assert_eq!(errors.len(), 2, "{lines:?}");
+    assert!(errors[0].contains("T2") && errors[0].contains("TS60") && errors[0].contains("TM30"));
+    assert!(errors[1].contains("star_pitch") && errors[1].contains("expects 7"));
+    let right = text
+        .replacen(
+            "[theodolites.T1]",
+            "[theodolites.T1]\nserial = 362514\nmodel = \"TM30\"",
+            1,
+        )
+        .replacen(
+            "[axes.star_pitch]",
+            "[axes.star_pitch]\nserial = 1358954499\ndevice_name = \"SimGimbal-Star-Pitch\"",
+            1,
+        );
+    let (code, lines) = check(right);
+    assert_eq!(code, Some(0), "{lines:?}");
+}

@@ -248,9 +248,13 @@ fn every_copy_source_exists_and_the_copied_workspace_is_what_cargo_needs() {
     );
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let target = ctx.path().join("target");
-    // The lock file matches the copied manifests (`--locked` in the recipe).
+    // The lock file matches the copied manifests (`--locked` in the recipe). Resolved for this
+    // machine's platform only: offline, cargo has only the packages this platform builds with
+    // (the lock also lists others', e.g. Android's, which a fresh machine never downloaded).
+    let host = host_triple(&cargo);
     let out = Command::new(&cargo)
         .args(["metadata", "--format-version", "1", "--locked", "--offline"])
+        .args(["--filter-platform", &host])
         .current_dir(ctx.path())
         .env("CARGO_TARGET_DIR", &target)
         .output()
@@ -274,6 +278,26 @@ fn every_copy_source_exists_and_the_copied_workspace_is_what_cargo_needs() {
         err.contains("no bin target named `no-such-bin`"),
         "the replayed build context is incomplete: {err}"
     );
+}
+
+/// The host's target triple, as rustc states it.
+fn host_triple(cargo: &str) -> String {
+    let rustc = std::env::var("RUSTC").unwrap_or_else(|_| {
+        Path::new(cargo)
+            .with_file_name("rustc")
+            .to_string_lossy()
+            .into_owned()
+    });
+    let out = Command::new(&rustc)
+        .arg("-vV")
+        .output()
+        .or_else(|_| Command::new("rustc").arg("-vV").output())
+        .unwrap();
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .find_map(|l| l.strip_prefix("host: "))
+        .expect("rustc -vV names the host")
+        .to_string()
 }
 
 fn copy_tree(from: &Path, to: &Path) {
