@@ -75,7 +75,7 @@ fn events(dir: &Path) -> Vec<String> {
 /// The operator was asked once per set-up, first pointing, re-levelling and INS adjustment (not
 /// once per reading), each prompt numbered "k of N" with N what `shaftcal plan` counts, and the
 /// run asked exactly N (the default unit needs the two alignment attempts the plan counts on).
-fn assert_one_prompt_per_operator_task(cfg: &Path, dir: &Path) {
+fn assert_one_prompt_per_operator_task(cfg: &Path, dir: &Path) -> Vec<String> {
     let plan = Command::new(bin())
         .args(["plan", "--json"])
         .arg(cfg)
@@ -96,9 +96,7 @@ fn assert_one_prompt_per_operator_task(cfg: &Path, dir: &Path) {
     }
     let set_ups = tasks.iter().filter(|t| t.contains(": set up ")).count();
     assert_eq!(set_ups, plan["plan"]["setups"].as_array().unwrap().len());
-    // Far fewer than the sightings (one prompt per reading was 269).
-    let sightings = report(dir)["measurements"].as_array().unwrap().len() as u64;
-    assert!(3 * n < sightings, "{n} prompts for {sightings} sightings");
+    tasks
 }
 
 fn assert_log_healthy_with_measurements(dir: &Path) -> usize {
@@ -149,7 +147,10 @@ fn default_unit_passes_and_its_log_reanalyses_identically() {
     assert_eq!(code, 0, "{out}");
     assert!(out.contains("VERDICT: PASS"), "{out}");
     assert_stop_kind(&dir, "completed");
-    assert_one_prompt_per_operator_task(&cfg, &dir);
+    let tasks = assert_one_prompt_per_operator_task(&cfg, &dir);
+    // Far fewer than the sightings (one prompt per reading was 269).
+    let sightings = report(&dir)["measurements"].as_array().unwrap().len();
+    assert!(3 * tasks.len() < sightings, "{tasks:#?}");
     assert!(
         out.contains("results: run SIM-0001-"),
         "stored in the results: {out}"
@@ -773,4 +774,39 @@ fn the_serial_comes_from_the_command_line_and_a_wrong_instrument_refuses_to_star
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--serial"));
+}
+
+/// A manual (non-motorized) theodolite: the operator is asked for every face change and every
+/// pointing of it, the angles are read over GeoCOM, and the simulated operator turns the
+/// simulated instrument; the run passes with the plan's count of operator tasks.
+#[test]
+fn a_manual_theodolite_is_turned_by_the_operator() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("manual.toml");
+    let text =
+        default_config().replacen("[theodolites.T2]", "[theodolites.T2]\nmotorized = false", 1);
+    assert_ne!(text, default_config());
+    std::fs::write(&cfg, text).unwrap();
+    let (code, out, dir) = run(&cfg, tmp.path());
+    assert_eq!(code, 0, "{out}");
+    let tasks = assert_one_prompt_per_operator_task(&cfg, &dir);
+    let turns = tasks
+        .iter()
+        .filter(|t| t.contains(": turn T2 to face "))
+        .count();
+    let t2_pairs: usize = report(&dir)["measurements"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|m| m["instrument"] == "T2")
+        .map(|m| m["pairs"].as_array().map_or(1, Vec::len))
+        .sum();
+    assert!(
+        turns > 0 && !tasks.iter().any(|t| t.contains(": turn T1 ")),
+        "{tasks:#?}"
+    );
+    // One face change per face pair of T2.
+    if t2_pairs > 0 {
+        assert_eq!(turns, t2_pairs, "{tasks:#?}");
+    }
 }

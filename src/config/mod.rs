@@ -140,6 +140,11 @@ pub struct TheodoliteConfig {
     /// on the simulated bench, else 1.4″ (a 1″-class instrument: 1″ for a direction in two faces).
     #[serde(default)]
     pub reading_sigma_as: Option<f64>,
+    /// Whether the instrument has motors (changes face and turns onto a target by itself). A
+    /// manual instrument (`false`) is turned by the operator, who is asked for every face change
+    /// and every pointing; its angles are still read over GeoCOM. Default true.
+    #[serde(default = "yes")]
+    pub motorized: bool,
     /// The instrument's serial number (`CSV_GetInstrumentNo`, on its type plate): when given,
     /// the run refuses to start with another instrument on this port.
     #[serde(default)]
@@ -148,6 +153,10 @@ pub struct TheodoliteConfig {
     /// `serial`.
     #[serde(default)]
     pub model: Option<String>,
+}
+
+fn yes() -> bool {
+    true
 }
 
 fn default_face_change_s() -> f64 {

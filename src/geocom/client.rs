@@ -558,6 +558,12 @@ impl<T: AsyncRead + AsyncWrite + Unpin> Client<T> {
         Ok(self.call(&GetFace).await?.value)
     }
 
+    /// Treat the instrument as manual whatever its device type says: face changes are asked of
+    /// the operator (a bench configured with a manual instrument).
+    pub fn assume_manual(&mut self) {
+        self.motorized = Some(false);
+    }
+
     /// `AUT_MakePositioning` to (Hz, V), radians (motorized instruments).
     pub async fn position(&mut self, hz: f64, v: f64) -> Result<(), Error> {
         self.call(&MakePositioning {

@@ -299,7 +299,7 @@ pub fn actions(cfg: &BenchConfig, alignment_attempts: u32) -> Vec<Planned> {
             a.star_pitch.park_deg,
         ],
         sighted: false,
-        placed: Default::default(),
+        placed: placements(cfg),
         out: Vec::new(),
     };
     w.alignment(alignment_attempts.clamp(1, cfg.plan.alignment_attempts.max(1)));
@@ -316,12 +316,22 @@ pub fn actions(cfg: &BenchConfig, alignment_attempts: u32) -> Vec<Planned> {
     w.out
 }
 
+/// The placements of the configured instruments (which of them are manual).
+pub fn placements(cfg: &BenchConfig) -> Placements {
+    Placements::with_manual(
+        cfg.theodolites
+            .iter()
+            .filter(|(_, t)| !t.motorized)
+            .map(|(n, _)| n.clone()),
+    )
+}
+
 /// How many times a run of these actions asks the operator for something: a set-up, a first
 /// pointing at a station (later ones the instrument makes by itself, see
 /// [`crate::procedure::setups`]), a re-levelling between sets, the INS adjustment. The run's
 /// prompts say "k of N" with this N.
-pub fn operator_prompts(actions: &[Planned]) -> u32 {
-    let mut placed = Placements::default();
+pub fn operator_prompts(cfg: &BenchConfig, actions: &[Planned]) -> u32 {
+    let mut placed = placements(cfg);
     actions
         .iter()
         .map(|p| match &p.action {
@@ -335,6 +345,7 @@ pub fn operator_prompts(actions: &[Planned]) -> u32 {
             } => operator_tasks(
                 placed.next(instrument, *station, *target, *shafts_deg),
                 *sets,
+                placed.is_manual(instrument),
             ),
             Action::AdjustIns => 1,
             _ => 0,

@@ -224,7 +224,7 @@ impl PlanReport {
             assumptions,
             alignment_attempts: plan.alignment_attempts,
             setups,
-            operator_prompts: super::actions::operator_prompts(&plan.actions),
+            operator_prompts: super::actions::operator_prompts(cfg, &plan.actions),
             steps,
             totals,
             wire,
@@ -242,7 +242,7 @@ impl PlanReport {
         }
         let _ = writeln!(
             o,
-            "\nSet-ups ({}); the operator is asked {} times in all (set-ups, first pointings at a station, re-levellings, the INS adjustment):",
+            "\nSet-ups ({}); the operator is asked {} times in all (set-ups, first pointings at a station, re-levellings, face changes of manual instruments, the INS adjustment):",
             self.setups.len(),
             self.operator_prompts
         );

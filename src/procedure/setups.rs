@@ -74,9 +74,24 @@ fn carrier_key(target: Target, shafts_deg: [f64; 3]) -> Vec<i64> {
 pub struct Placements {
     placed: BTreeMap<String, (StationId, Target)>,
     read: HashMap<(String, Target), Vec<i64>>,
+    manual: Vec<String>,
 }
 
 impl Placements {
+    /// Placements where the instruments named in `manual` have no motors: the operator points
+    /// them every time (no [`Placement::Repoint`]) and turns them for every face change.
+    pub fn with_manual(manual: impl IntoIterator<Item = String>) -> Self {
+        Self {
+            manual: manual.into_iter().collect(),
+            ..Self::default()
+        }
+    }
+
+    /// Whether `instrument` is turned by the operator.
+    pub fn is_manual(&self, instrument: &str) -> bool {
+        self.manual.iter().any(|m| m == instrument)
+    }
+
     /// What sighting `target` from `station` with `instrument` needs, the shafts at
     /// `shafts_deg` (β, γ, θ); from then on the instrument counts as there, having read the
     /// target's direction at these shaft angles.
@@ -93,7 +108,7 @@ impl Placements {
             Some((s, t)) if s == station && t == target => Placement::Stays,
             Some((s, _)) if s == station => {
                 match self.read.get(&(instrument.to_string(), target)) {
-                    Some(k) if *k == key => Placement::Repoint,
+                    Some(k) if *k == key && !self.is_manual(instrument) => Placement::Repoint,
                     _ => Placement::Point,
                 }
             }
@@ -109,10 +124,12 @@ impl Placements {
     }
 }
 
-/// The operator's tasks of a sighting: its placement, if the operator does it, and a
-/// re-levelling before every set after the first.
-pub fn operator_tasks(placement: Placement, sets: u32) -> u32 {
-    u32::from(placement.needs_operator()) + sets.max(1) - 1
+/// The operator's tasks of a sighting: its placement, if the operator does it, a re-levelling
+/// before every set after the first, and on a manual instrument the face change of every set
+/// (a two-face measurement turns the telescope once; consecutive sets alternate I–II, II–I).
+pub fn operator_tasks(placement: Placement, sets: u32, manual: bool) -> u32 {
+    let sets = sets.max(1);
+    u32::from(placement.needs_operator()) + sets - 1 + if manual { sets } else { 0 }
 }
 
 #[cfg(test)]
@@ -165,10 +182,24 @@ mod tests {
     }
 
     #[test]
-    fn tasks_count_the_placement_and_the_relevels() {
-        assert_eq!(operator_tasks(Placement::Stays, 1), 0);
-        assert_eq!(operator_tasks(Placement::Repoint, 2), 1);
-        assert_eq!(operator_tasks(Placement::SetUp, 3), 3);
-        assert_eq!(operator_tasks(Placement::Point, 0), 1);
+    fn tasks_count_the_placement_the_relevels_and_a_manual_instruments_face_changes() {
+        assert_eq!(operator_tasks(Placement::Stays, 1, false), 0);
+        assert_eq!(operator_tasks(Placement::Repoint, 2, false), 1);
+        assert_eq!(operator_tasks(Placement::SetUp, 3, false), 3);
+        assert_eq!(operator_tasks(Placement::Point, 0, false), 1);
+        assert_eq!(operator_tasks(Placement::Stays, 1, true), 1);
+        assert_eq!(operator_tasks(Placement::SetUp, 2, true), 4);
+    }
+
+    #[test]
+    fn a_manual_instrument_is_pointed_by_the_operator_every_time() {
+        let mut p = Placements::with_manual(["T2".to_string()]);
+        let s = StationId::S2;
+        assert_eq!(p.next("T2", s, Target::C1PlusX, [0.0; 3]), Placement::SetUp);
+        assert_eq!(
+            p.next("T2", s, Target::Mutual(StationId::S1), [0.0; 3]),
+            Placement::Point
+        );
+        assert_eq!(p.next("T2", s, Target::C1PlusX, [0.0; 3]), Placement::Point);
     }
 }

@@ -220,8 +220,10 @@ impl Session {
             };
             res.map_err(BenchError::record)
         });
-        use crate::plan::actions::{actions, expected_alignment_attempts, operator_prompts};
-        let planned = operator_prompts(&actions(cfg, expected_alignment_attempts(cfg)));
+        use crate::plan::actions::{
+            actions, expected_alignment_attempts, operator_prompts, placements,
+        };
+        let planned = operator_prompts(cfg, &actions(cfg, expected_alignment_attempts(cfg)));
         let a = &cfg.axes;
         let park = [
             a.ins_azimuth.park_deg,
@@ -230,7 +232,8 @@ impl Session {
         ];
         self.bench = Some(
             HilBench::new(clients, cfg.stations.clone(), operator, motion, record)
-                .with_plan(planned, park),
+                .with_plan(planned, park)
+                .with_placements(placements(cfg)),
         );
         Ok(())
     }

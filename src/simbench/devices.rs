@@ -265,7 +265,7 @@ impl Parts {
                     serial: 362_514 + k as u32,
                     ..Identity::default()
                 },
-                motorized: true,
+                motorized: t.motorized,
                 crc_supported: true,
                 errors,
                 seed: sim.seed.wrapping_mul(1000) + k as u64,

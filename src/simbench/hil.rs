@@ -12,7 +12,7 @@ use shaftcal_sim::geocom::SimTheodolite;
 use tokio::io::{AsyncRead, AsyncWrite};
 
 use super::world::World;
-use crate::geocom::{Client, Exchange, InclineMode, NoOperator, TwoFace};
+use crate::geocom::{Client, Exchange, Face, InclineMode, OperatorError, TwoFace};
 use crate::procedure::bench::{
     Bench, BenchError, FacePair, InsAlignment, StationError, StationId, Target,
 };
@@ -145,20 +145,19 @@ where
         self.asked
     }
 
-    /// "6 INS azimuth shaft, operator task 3 of 41: " (or "3 (41 planned)" past the plan).
-    fn task_heading(&mut self) -> String {
-        self.asked += 1;
-        let k = self.asked;
-        let count = match self.planned {
-            Some(n) if k <= n => format!("{k} of {n}"),
-            Some(n) => format!("{k} ({n} planned)"),
-            None => k.to_string(),
-        };
-        if self.step.is_empty() {
-            format!("operator task {count}: ")
-        } else {
-            format!("{}, operator task {count}: ", self.step)
+    /// Which instruments are manual ([`Placements::with_manual`]); their clients are told so.
+    pub fn with_placements(mut self, placements: Placements) -> Self {
+        for (name, c) in &mut self.theodolites {
+            if placements.is_manual(name) {
+                c.assume_manual();
+            }
         }
+        self.placements = placements;
+        self
+    }
+
+    fn task_heading(&mut self) -> String {
+        task_heading(&mut self.asked, self.planned, &self.step)
     }
 
     /// Wall time spent in two-face measurements (GeoCOM exchanges, face changes).
@@ -256,6 +255,69 @@ where
     }
 }
 
+/// "6 INS azimuth shaft, operator task 3 of 41: " (or "3 (41 planned)" past the plan), counting
+/// the task in `asked`.
+fn task_heading(asked: &mut u32, planned: Option<u32>, step: &str) -> String {
+    *asked += 1;
+    let k = *asked;
+    let count = match planned {
+        Some(n) if k <= n => format!("{k} of {n}"),
+        Some(n) => format!("{k} ({n} planned)"),
+        None => k.to_string(),
+    };
+    if step.is_empty() {
+        format!("operator task {count}: ")
+    } else {
+        format!("{step}, operator task {count}: ")
+    }
+}
+
+/// The person who turns a manual instrument to its other face in a two-face measurement: a task
+/// like the others (counted, recorded, asked on the console or done by the simulated operator).
+struct FaceTurner<'a> {
+    operator: &'a mut Operator,
+    record: &'a mut RecordSink,
+    asked: &'a mut u32,
+    planned: Option<u32>,
+    step: &'a str,
+    instrument: &'a str,
+    target: Target,
+    /// The operator aborted at the prompt (the driver only sees an operator error).
+    aborted: bool,
+}
+
+impl crate::geocom::Operator for FaceTurner<'_> {
+    async fn turn_to_face(&mut self, face: Face) -> Result<(), OperatorError> {
+        let msg = format!(
+            "{}turn {} to face {} and set it on {} again.",
+            task_heading(self.asked, self.planned, self.step),
+            self.instrument,
+            match face {
+                Face::I => "I",
+                Face::II => "II",
+            },
+            self.target.describe()
+        );
+        let failed = |e: BenchError| OperatorError(e.to_string());
+        (self.record)(BenchRecord::Operator(msg.clone())).map_err(failed)?;
+        match self.operator {
+            Operator::Simulated { instruments, .. } => {
+                if let Some(t) = instruments.get(self.instrument) {
+                    t.operator_change_face();
+                }
+                Ok(())
+            }
+            Operator::Console(ask) => match ask(msg).await {
+                Ok(()) => Ok(()),
+                Err(e) => {
+                    self.aborted = matches!(e, BenchError::Aborted);
+                    Err(failed(e))
+                }
+            },
+        }
+    }
+}
+
 /// The simulated operator's set-up (or re-levelling) of `name` at `station` on `target`.
 fn place_simulated(
     world: &Mutex<World>,
@@ -308,9 +370,22 @@ where
                 .get_mut(&name)
                 .ok_or_else(|| BenchError::station(&name, station, StationError::NotConnected))?;
             let t0 = std::time::Instant::now();
+            let mut turner = FaceTurner {
+                operator: &mut self.operator,
+                record: &mut self.record,
+                asked: &mut self.asked,
+                planned: self.planned,
+                step: &self.step,
+                instrument: &name,
+                target,
+                aborted: false,
+            };
             let result = client
-                .measure_two_face(InclineMode::Measure, &mut NoOperator)
+                .measure_two_face(InclineMode::Measure, &mut turner)
                 .await;
+            if turner.aborted {
+                return Err(BenchError::Aborted);
+            }
             self.measuring += t0.elapsed();
             self.flush_exchanges(&name)?;
             let reading = result.map_err(|e| BenchError::Theodolite {
