@@ -71,7 +71,16 @@ pub async fn probe(config: &Path) -> anyhow::Result<ExitCode> {
                 };
                 let (report, error) =
                     probe_drive(&master, node, cfg.can.heartbeat_timeout_ms).await;
-                let error = error.or_else(|| wrong_drive(axis, a, &report));
+                let error = error.or_else(|| {
+                    crate::gimbal::axis::check_identity(
+                        &crate::simbench::devices::gimbal_axis(axis, a),
+                        node,
+                        report.identity.map(|i| i.serial),
+                        report.device_name.as_deref(),
+                    )
+                    .err()
+                    .map(|e| e.to_string())
+                });
                 all_ok &= error.is_none();
                 println!(
                     "{}",
@@ -96,30 +105,6 @@ pub async fn probe(config: &Path) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::from(2)
     })
-}
-
-/// What is wrong with a drive that answered, against what the configuration names of it.
-fn wrong_drive(
-    axis: &str,
-    a: &crate::config::AxisConfig,
-    r: &crate::canopen::probe::NodeReport,
-) -> Option<String> {
-    let found_serial = r.identity.map(|i| i.serial);
-    if let Some(want) = a.serial.filter(|w| Some(*w) != found_serial) {
-        return Some(format!(
-            "{axis}: the drive at node {} reports serial number {}, the configuration expects {want}: check that the right unit is mounted and the node ids are right",
-            a.node_id,
-            found_serial.map_or_else(|| "none".to_string(), |s| s.to_string())
-        ));
-    }
-    match (&a.device_name, &r.device_name) {
-        (Some(want), found) if found.as_ref() != Some(want) => Some(format!(
-            "{axis}: the drive at node {} reports device name {:?}, the configuration expects {want:?}",
-            a.node_id,
-            found.as_deref().unwrap_or("")
-        )),
-        _ => None,
-    }
 }
 
 /// Probe one drive: its heartbeat period (0x1017) first, then identity and state, waiting for a

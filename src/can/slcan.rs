@@ -79,6 +79,11 @@ impl Bitrate {
         Self::M1,
     ];
 
+    /// Every rate in bit/s, comma-separated, for messages.
+    pub fn list() -> String {
+        Self::ALL.map(|b| b.bps().to_string()).join(", ")
+    }
+
     /// The nominal rate, bit/s (`S7` as 800 kbit/s).
     pub fn bps(self) -> u32 {
         match self {

@@ -91,16 +91,12 @@ pub fn values(cfg: &BenchConfig) -> Result<(), Failure> {
     match c.transport {
         // An SLCAN adapter has the nine rates of its `S0`…`S8` commands.
         CanTransport::Slcan if crate::can::slcan::Bitrate::from_bps(c.bitrate).is_none() => {
-            let list: Vec<String> = crate::can::slcan::Bitrate::ALL
-                .iter()
-                .map(|b| b.bps().to_string())
-                .collect();
             return fail(
                 "can.bitrate",
                 format!(
                     "{} bit/s is not a rate an SLCAN adapter can be set to: use one of {} (the drives' rate)",
                     c.bitrate,
-                    list.join(", ")
+                    crate::can::slcan::Bitrate::list()
                 ),
             );
         }

@@ -182,7 +182,7 @@ pub enum AxisError {
     },
     /// The drive at the node is not the one the configuration names: nothing was written to it.
     #[error(
-        "{axis}: the drive at node {node} reports {what} {found:?}, the configuration expects {expected:?}: nothing was written to it; check that the right unit is mounted and the node ids are right"
+        "{axis}: the drive at node {node} reports {what} {found}, the configuration expects {expected}: nothing was written to it; check that the right unit is mounted and the node ids are right"
     )]
     WrongDevice {
         /// Axis.
@@ -267,6 +267,38 @@ pub enum AxisError {
         /// How long.
         after: Duration,
     },
+}
+
+/// Whether the drive at `node`, reporting `serial` (0x1018:04) and `device_name` (0x1008), is
+/// the one `cfg` expects ([`AxisConfig::expect_serial`], [`AxisConfig::expect_device_name`]).
+pub fn check_identity(
+    cfg: &AxisConfig,
+    node: NodeId,
+    serial: Option<u32>,
+    device_name: Option<&str>,
+) -> Result<(), AxisError> {
+    let wrong = |what: &'static str, expected: String, found: String| AxisError::WrongDevice {
+        axis: cfg.name.clone(),
+        node,
+        what,
+        expected,
+        found,
+    };
+    if let Some(want) = cfg.expect_serial.filter(|w| Some(*w) != serial) {
+        return Err(wrong(
+            "serial number (0x1018:04)",
+            want.to_string(),
+            serial.map_or_else(|| "none".into(), |s| s.to_string()),
+        ));
+    }
+    match (&cfg.expect_device_name, device_name) {
+        (Some(want), found) if found != Some(want.as_str()) => Err(wrong(
+            "device name (0x1008)",
+            want.clone(),
+            found.unwrap_or("").to_string(),
+        )),
+        _ => Ok(()),
+    }
 }
 
 impl AxisError {
@@ -384,27 +416,7 @@ impl Axis {
             serial: id[3],
         };
         let device_name = m.read_string(node, a(obj::DEVICE_NAME, 0)).await?;
-        let wrong = |what: &'static str, expected: String, found: String| AxisError::WrongDevice {
-            axis: cfg.name.clone(),
-            node,
-            what,
-            expected,
-            found,
-        };
-        if let Some(want) = cfg.expect_serial.filter(|w| *w != identity.serial) {
-            return Err(wrong(
-                "serial number (0x1018:04)",
-                want.to_string(),
-                identity.serial.to_string(),
-            ));
-        }
-        if let Some(want) = cfg
-            .expect_device_name
-            .as_ref()
-            .filter(|w| **w != device_name)
-        {
-            return Err(wrong("device name (0x1008)", want.clone(), device_name));
-        }
+        check_identity(&cfg, node, Some(identity.serial), Some(&device_name))?;
         let lo = m.read_i32(node, a(obj::SOFTWARE_POSITION_LIMIT, 1)).await?;
         let hi = m.read_i32(node, a(obj::SOFTWARE_POSITION_LIMIT, 2)).await?;
         let drive_limits = (lo != 0 || hi != 0).then_some((lo, hi));

@@ -10,8 +10,8 @@ use crate::config::BenchConfig;
 use crate::procedure::acquire::{held_out_azimuths_deg, held_out_pitches_deg};
 use crate::procedure::bench::{StationId, Target};
 use crate::procedure::measure::{Role, Step};
-pub use crate::procedure::setups::carriers;
 use crate::procedure::setups::{Placement, Placements, operator_tasks};
+pub use crate::procedure::setups::{carriers, shaft_index};
 
 /// The three shafts in the order of the acquisition's shaft vector (β, γ, θ).
 pub const SHAFTS: [ShaftId; 3] = [
@@ -19,15 +19,6 @@ pub const SHAFTS: [ShaftId; 3] = [
     ShaftId::StarAzimuth,
     ShaftId::StarPitch,
 ];
-
-/// Index of a shaft in (β, γ, θ).
-pub fn shaft_index(s: ShaftId) -> usize {
-    match s {
-        ShaftId::InsAzimuth => 0,
-        ShaftId::StarAzimuth => 1,
-        ShaftId::StarPitch => 2,
-    }
-}
 
 /// The configuration key of a shaft's axis.
 pub fn shaft_key(s: ShaftId) -> &'static str {

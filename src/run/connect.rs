@@ -73,7 +73,8 @@ pub enum ConnectError {
     },
     /// The configured CAN bit rate is not one an SLCAN adapter has.
     #[error(
-        "CAN bitrate {0} is not one an SLCAN adapter can be set to: use 10000, 20000, 50000, 100000, 125000, 250000, 500000, 800000 or 1000000 (the drives' rate)"
+        "CAN bitrate {0} is not one an SLCAN adapter can be set to: use one of {rates} (the drives' rate)",
+        rates = Bitrate::list()
     )]
     SlcanBitrate(u32),
     /// `can.port` is missing.

@@ -140,11 +140,6 @@ where
         self
     }
 
-    /// Operator tasks asked so far (set-ups, first pointings, re-levellings, INS adjustments).
-    pub fn operator_tasks(&self) -> u32 {
-        self.asked
-    }
-
     /// Which instruments are manual ([`Placements::with_manual`]); their clients are told so.
     pub fn with_placements(mut self, placements: Placements) -> Self {
         for (name, c) in &mut self.theodolites {
@@ -418,7 +413,7 @@ where
 
     async fn move_shaft(&mut self, shaft: ShaftId, deg: f64) -> Result<f64, BenchError> {
         let actual = self.motion.move_to(shaft, deg).await?;
-        self.shafts[crate::plan::actions::shaft_index(shaft)] = deg;
+        self.shafts[crate::procedure::setups::shaft_index(shaft)] = deg;
         Ok(actual)
     }
 
