@@ -32,11 +32,38 @@ fn reference(name: &str) -> std::path::PathBuf {
         .join(name)
 }
 
-#[test]
-fn worked_examples_reproduce_within_their_tolerances() {
-    let path = reference("model-eval-examples.json");
+/// Every number of `want` (nested objects and arrays) is within `tol` of the same place in
+/// `have`; strings and booleans are equal.
+fn assert_close(want: &serde_json::Value, have: &serde_json::Value, tol: f64, path: &str) {
+    use serde_json::Value;
+    match want {
+        Value::Object(o) => {
+            for (k, w) in o {
+                assert_close(w, &have[k], tol, &format!("{path}.{k}"));
+            }
+        }
+        Value::Array(a) => {
+            let h = have.as_array().unwrap_or_else(|| panic!("{path}: {have}"));
+            assert_eq!(a.len(), h.len(), "{path}: length");
+            for (i, (w, h)) in a.iter().zip(h).enumerate() {
+                assert_close(w, h, tol, &format!("{path}[{i}]"));
+            }
+        }
+        Value::Number(n) => {
+            let (a, b) = (n.as_f64().unwrap(), have.as_f64());
+            let b = b.unwrap_or_else(|| panic!("{path}: expected {a}, got {have}"));
+            assert!((a - b).abs() <= tol, "{path}: {a} vs {b} (tol {tol})");
+        }
+        other => assert_eq!(other, have, "{path}"),
+    }
+}
+
+/// Run a file of worked examples through the binary and check every `expected` output within
+/// its `tol` (a number, or an object giving the tolerance of each output key).
+fn check_worked_examples(name: &str) {
+    let path = reference(name);
     let text = std::fs::read_to_string(&path)
-        .expect("tests/data/model-eval-examples.json in the repository");
+        .unwrap_or_else(|e| panic!("tests/data/{name} in the repository: {e}"));
     let input: serde_json::Value = serde_json::from_str(&text).unwrap();
     let out = shaftcal(&["model", "eval", path.to_str().unwrap()], None);
     assert!(
@@ -49,21 +76,143 @@ fn worked_examples_reproduce_within_their_tolerances() {
     assert_eq!(got["cases"].as_array().unwrap().len(), cases.len());
     for (want, have) in cases.iter().zip(got["cases"].as_array().unwrap()) {
         assert_eq!(want["id"], have["id"]);
-        let tol = want["tol"].as_f64().unwrap();
+        let id = want["id"].as_str().unwrap();
         for (key, value) in want["expected"].as_object().unwrap() {
-            let h = &have["outputs"][key];
-            let pairs: Vec<(f64, f64)> = match value {
-                serde_json::Value::Array(v) => v
-                    .iter()
-                    .zip(h.as_array().unwrap())
-                    .map(|(a, b)| (a.as_f64().unwrap(), b.as_f64().unwrap()))
-                    .collect(),
-                v => vec![(v.as_f64().unwrap(), h.as_f64().unwrap())],
-            };
-            for (a, b) in pairs {
-                assert!((a - b).abs() <= tol, "{} {key}: {a} vs {b}", want["id"]);
-            }
+            let tol = want["tol"]
+                .as_f64()
+                .or_else(|| want["tol"][key].as_f64())
+                .unwrap_or_else(|| panic!("{id}: no tol for {key}"));
+            assert_close(value, &have["outputs"][key], tol, &format!("{id}.{key}"));
         }
+    }
+}
+
+#[test]
+fn worked_examples_reproduce_within_their_tolerances() {
+    check_worked_examples("model-eval-examples.json");
+}
+
+#[test]
+fn worked_bench_examples_reproduce_within_their_tolerances() {
+    check_worked_examples("model-eval-bench-examples.json");
+}
+
+fn eval_one(case: serde_json::Value) -> serde_json::Value {
+    let doc = serde_json::json!({ "cases": [case] }).to_string();
+    let out = shaftcal(&["model", "eval", "-"], Some(&doc));
+    let got: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    got["cases"][0].clone()
+}
+
+#[test]
+fn a_seeded_procedure_reports_sigmas_that_cover_the_truth_and_re_evaluates_identically() {
+    let run = eval_one(serde_json::json!({
+        "id": "seeded", "function": "procedure",
+        "inputs": {"seed": 7, "include_measurements": true}
+    }));
+    let o = &run["outputs"];
+    assert!(o.is_object(), "{run}");
+    let e = &o["estimates"];
+    let truth = &o["truth"];
+    // Each estimate within 4.5 of its reported σ of the truth (9 components: a false alarm
+    // about once in 2 000 seeds for this fixed seed's check), and every σ from the data.
+    let within = |est: &serde_json::Value, t: &serde_json::Value, what: &str| {
+        for k in 0..2 {
+            let (v, s) = (
+                est["value_as"][k].as_f64().unwrap(),
+                est["sigma_as"][k].as_f64().unwrap(),
+            );
+            let t = t[k].as_f64().unwrap();
+            assert!(s > 0.01 && s < 1.0, "{what}[{k}]: σ {s}");
+            assert!(
+                (v - t).abs() < 4.5 * s,
+                "{what}[{k}]: {v} vs truth {t} (σ {s})"
+            );
+        }
+        assert_eq!(est["source"], "data", "{what}");
+    };
+    within(&e["ins_shaft"]["tilt"], &truth["eps_beta_as"], "eps_beta");
+    within(
+        &e["star_shaft"]["tilt"],
+        &truth["eps_gamma_as"],
+        "eps_gamma",
+    );
+    within(&e["eps_theta"], &truth["eps_theta_as"], "eps_theta");
+    let off = &e["offsets"];
+    for (key, sigma, t) in [
+        (
+            "rho_x_as",
+            "rho_x_sigma_as",
+            truth["calib"][0].as_f64().unwrap(),
+        ),
+        (
+            "rho_y_as",
+            "rho_y_sigma_as",
+            truth["calib"][1].as_f64().unwrap(),
+        ),
+        (
+            "dh_z_deg",
+            "dh_sigma_as",
+            truth["calib"][2].as_f64().unwrap(),
+        ),
+    ] {
+        let scale = if key == "dh_z_deg" { 3600.0 } else { 1.0 };
+        let v = off[key].as_f64().unwrap() * scale;
+        let s = off[sigma].as_f64().unwrap();
+        assert!(s > 0.1 && s < 2.0, "{key}: σ {s}");
+        assert!((v - t * scale).abs() < 4.5 * s, "{key}: {v} vs {t} (σ {s})");
+    }
+    assert_eq!(o["verdict"], "PASS", "{}", o["requirements"]);
+
+    // The recorded measurements evaluated on their own give the same estimates, bit for bit.
+    let again = eval_one(serde_json::json!({
+        "id": "again", "function": "evaluate",
+        "inputs": {"measurements": o["measurements"]}
+    }));
+    assert_eq!(again["outputs"]["estimates"], o["estimates"]);
+    assert_eq!(again["outputs"]["verdict"], o["verdict"]);
+
+    // A different seed gives different readings.
+    let other = eval_one(serde_json::json!({
+        "id": "other", "function": "procedure", "inputs": {"seed": 8}
+    }));
+    assert_ne!(other["outputs"]["estimates"], o["estimates"]);
+}
+
+#[test]
+fn bench_functions_name_the_bad_field() {
+    let cases = [
+        (
+            serde_json::json!({"function": "procedure", "inputs": {"truth": {"eps_beta_as": [1.0]}}}),
+            "inputs.truth.eps_beta_as",
+        ),
+        (
+            serde_json::json!({"function": "procedure", "inputs": {"seed": 1, "noise": 0}}),
+            "unknown field `noise`",
+        ),
+        (
+            serde_json::json!({"function": "procedure", "inputs": {"config": "[plan]\nsets = 0\n"}}),
+            "inputs.config:",
+        ),
+        (
+            serde_json::json!({"function": "evaluate", "inputs": {"measurements": [{"step": "delta_h"}]}}),
+            "inputs.measurements[0]",
+        ),
+        (
+            serde_json::json!({"function": "theodolite_two_face", "inputs": {"az_deg": 0, "el_deg": 90}}),
+            "inputs.el_deg",
+        ),
+        (
+            serde_json::json!({"function": "pentaprism", "inputs": {"a_p_deg": 0, "normal_as": [1, "x"]}}),
+            "inputs.normal_as[1]",
+        ),
+    ];
+    for (case, want) in cases {
+        let got = eval_one(case.clone());
+        let err = got["error"]
+            .as_str()
+            .unwrap_or_else(|| panic!("{case}: {got}"));
+        assert!(err.contains(want), "{case}: {err}");
     }
 }
 

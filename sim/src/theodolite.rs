@@ -21,7 +21,7 @@ use std::sync::Arc;
 use nalgebra::{Matrix3, Vector3};
 
 use crate::bench::ShaftAngles;
-use crate::model::rot::{exp_neg_skew, rodrigues, rx, ry, rz};
+use crate::model::rot::{exp_neg_skew, rodrigues, rx, ry, rz, wrap_2pi};
 
 /// Telescope face. Face I has V < 180°.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
@@ -106,7 +106,7 @@ impl Default for InstrumentErrors {
 pub fn ideal_angles(d: &Vector3<f64>, circle_zero: f64) -> (f64, f64) {
     let a = d.y.atan2(d.x);
     let z = (-d.z).clamp(-1.0, 1.0).acos();
-    ((a - circle_zero).rem_euclid(TAU), z)
+    (wrap_2pi(a - circle_zero), z)
 }
 
 /// The exact reading (Hz, V) of the line of sight `d` (unit vector in L, from the instrument
@@ -145,7 +145,7 @@ pub fn observe(
     let q = d_k - n_t * n_t.dot(&d_k);
     let e = (-(n_t.cross(&p)).dot(&q)).atan2(p.dot(&q));
     let v = FRAC_PI_2 - e + errors.vertical_index;
-    Some((hz.rem_euclid(TAU), v.rem_euclid(TAU)))
+    Some((wrap_2pi(hz), wrap_2pi(v)))
 }
 
 /// The first-order observation equations of docs/method/bench-layout.md §2.1 (the reference for tests and
@@ -165,12 +165,12 @@ pub fn observe_first_order(
     let base = a_az - errors.circle_zero;
     match face {
         Face::I => (
-            (base + c / z.sin() + a * cot + tau_t * cot).rem_euclid(TAU),
-            (z + i - tau_l).rem_euclid(TAU),
+            wrap_2pi(base + c / z.sin() + a * cot + tau_t * cot),
+            wrap_2pi(z + i - tau_l),
         ),
         Face::II => (
-            (base + PI - c / z.sin() - a * cot + tau_t * cot).rem_euclid(TAU),
-            (TAU - z + i + tau_l).rem_euclid(TAU),
+            wrap_2pi(base + PI - c / z.sin() - a * cot + tau_t * cot),
+            wrap_2pi(TAU - z + i + tau_l),
         ),
     }
 }

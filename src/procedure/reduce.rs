@@ -3,7 +3,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 use shaftcal_sim::model::offsets::delta_h_from_raw;
-use shaftcal_sim::model::rot::{euler_hpr, rodrigues, wrap_pi};
+use shaftcal_sim::model::rot::{euler_hpr, rodrigues, wrap_2pi, wrap_pi};
 
 /// One sighting reduced over a face pair (docs/method/bench-layout.md §2.1).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -23,7 +23,7 @@ impl Reduced {
     pub fn from_faces(hz1: f64, v1: f64, hz2: f64, v2: f64) -> Self {
         use std::f64::consts::{PI, TAU};
         Reduced {
-            hz: (hz1 + 0.5 * wrap_pi(hz2 - hz1 - PI)).rem_euclid(TAU),
+            hz: wrap_2pi(hz1 + 0.5 * wrap_pi(hz2 - hz1 - PI)),
             zenith: 0.5 * (v1 - v2 + TAU),
             collimation_term: 0.5 * wrap_pi(hz1 - hz2 + PI),
             index: 0.5 * wrap_pi(v1 + v2 - TAU),
@@ -48,7 +48,7 @@ impl Reduced {
             i += s.index;
         }
         Some(Reduced {
-            hz: (first.hz + hz / n).rem_euclid(std::f64::consts::TAU),
+            hz: wrap_2pi(first.hz + hz / n),
             zenith: z / n,
             collimation_term: c / n,
             index: i / n,

@@ -83,11 +83,24 @@ impl Bench for DirectSim {
 /// in one blocking call (the direct simulation never waits, so a plain executor runs it). Used by
 /// the statistical tests and `examples/verdict_rates.rs`.
 pub fn run_direct(cfg: &BenchConfig) -> Result<crate::procedure::evaluate::Evaluation, BenchError> {
+    run_direct_measured(cfg).map(|(evaluation, _)| evaluation)
+}
+
+/// [`run_direct`] with the measurements it evaluated (`shaftcal model eval`'s `procedure`).
+pub fn run_direct_measured(
+    cfg: &BenchConfig,
+) -> Result<
+    (
+        crate::procedure::evaluate::Evaluation,
+        Vec<crate::procedure::measure::Measurement>,
+    ),
+    BenchError,
+> {
     let mut bench = DirectSim::new(cfg);
     let mut progress = |_: &_, _: Option<&_>| {};
     let ms = futures::executor::block_on(async {
         let mut acq = crate::procedure::acquire::Acquisition::new(&mut bench, cfg, &mut progress);
         acq.run_all().await.map(|_| acq.measurements)
     })?;
-    Ok(crate::procedure::evaluate::evaluate(cfg, &ms, None))
+    Ok((crate::procedure::evaluate::evaluate(cfg, &ms, None), ms))
 }

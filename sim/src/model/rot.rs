@@ -31,6 +31,14 @@ pub fn wrap_pi(a: f64) -> f64 {
     r
 }
 
+/// Wrap an angle in radians to [0, 2π) (`rem_euclid` alone gives 2π for tiny negative angles).
+#[inline]
+pub fn wrap_2pi(a: f64) -> f64 {
+    let two_pi = 2.0 * std::f64::consts::PI;
+    let r = a.rem_euclid(two_pi);
+    if r >= two_pi { 0.0 } else { r }
+}
+
 /// Wrap an angle in degrees to (-180, 180].
 #[inline]
 pub fn wrap_deg(a: f64) -> f64 {
@@ -224,6 +232,16 @@ mod tests {
             let w = wrap_deg(a);
             prop_assert!(w > -180.0 && w <= 180.0);
             prop_assert!(((w - a) / 360.0 - ((w - a) / 360.0).round()).abs() < 1e-9);
+        }
+
+        #[test]
+        fn wrap_2pi_range(a in -1e3f64..1e3, tiny in -1e-15f64..0.0) {
+            let tau = std::f64::consts::TAU;
+            for x in [a, tiny, a.floor() * tau + tiny] {
+                let w = wrap_2pi(x);
+                prop_assert!((0.0..tau).contains(&w), "{x} -> {w}");
+                prop_assert!(wrap_pi(w - x).abs() < 1e-9);
+            }
         }
     }
 }

@@ -16,6 +16,8 @@ use shaftcal_sim::model::sweep::{PitchGrid, Schedule};
 
 use crate::calibration::{AzimuthFitOptions, fit_azimuth_tilt, fit_pitch_axis};
 
+pub mod bench;
+
 /// The document as a whole could not be read (exit status 2).
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -62,7 +64,8 @@ fn work_of(case: &Value) -> u64 {
             len("readings_as").saturating_mul(2 * p * p)
         }
         Some("fit_pitch_axis") => len("thetas_deg").saturating_mul(25),
-        _ => 1,
+        Some(f) => bench::work(f, inputs).unwrap_or(1),
+        None => 1,
     }
 }
 
@@ -155,6 +158,11 @@ pub fn eval_document(text: &str) -> Result<EvalOutcome, DocumentError> {
             let mut obj = Map::new();
             obj.insert("id".into(), id);
             let answer = eval_case(case, k).and_then(|v| {
+                if has_absent_values(case) {
+                    // An evaluation's `null`s are values that are absent (a step not measured,
+                    // infinite degrees of freedom), documented as such.
+                    return Ok(v);
+                }
                 // `v_as` of a pitch fit is null when one face only was measured.
                 finite_outputs(&v, "", &["v_as"]).map(|()| v)
             });
@@ -189,6 +197,14 @@ fn inputs<T: DeserializeOwned>(case: &Value) -> Result<T, String> {
             format!("inputs.{path}: {}", e.inner())
         }
     })
+}
+
+/// Whether the case's function answers with values that may be absent (`null`).
+fn has_absent_values(case: &Value) -> bool {
+    matches!(
+        case.get("function").and_then(Value::as_str),
+        Some("evaluate" | "procedure")
+    )
 }
 
 fn eval_case(case: &Value, index: usize) -> Result<Value, String> {
@@ -330,9 +346,12 @@ fn eval_case(case: &Value, index: usize) -> Result<Value, String> {
         }
         "fit_azimuth_tilt" => fit_azimuth_case(case),
         "fit_pitch_axis" => fit_pitch_case(case),
-        other => Err(format!(
-            "unknown function `{other}`: expected one of delta_h_eq1, delta_h_from_raw, level_offsets, shaft_error, transfer_exact, transfer_first_order, paper_sweep_summary, fit_azimuth_tilt, fit_pitch_axis"
-        )),
+        other => bench::eval(other, case).unwrap_or_else(|| {
+            Err(format!(
+                "unknown function `{other}`: expected one of delta_h_eq1, delta_h_from_raw, level_offsets, shaft_error, transfer_exact, transfer_first_order, paper_sweep_summary, fit_azimuth_tilt, fit_pitch_axis, {}",
+                bench::FUNCTIONS.join(", ")
+            ))
+        }),
     }
 }
 
