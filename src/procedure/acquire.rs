@@ -6,9 +6,21 @@ use shaftcal_sim::bench::ShaftId;
 use shaftcal_sim::model::rot::rad_to_as;
 
 use super::bench::{Bench, BenchError, InsAlignment, StationId, Target};
+use super::evaluate::evaluate;
 use super::measure::{Measurement, Role, Step};
 use super::reduce;
+use super::requirements::Outcome;
 use crate::config::BenchConfig;
+
+/// The outcomes of the two alignment requirements (heading, level) on the measurements so far.
+fn alignment_outcomes(cfg: &BenchConfig, ms: &[Measurement]) -> Vec<Outcome> {
+    evaluate(cfg, ms, None)
+        .requirements
+        .iter()
+        .filter(|r| r.id == "ins_heading_alignment" || r.id == "ins_level_alignment")
+        .map(|r| r.outcome)
+        .collect()
+}
 
 /// Progress as the run goes: for bars and the current-step line.
 #[derive(Debug, Clone, PartialEq)]
@@ -200,10 +212,12 @@ impl<'a, B: Bench> Acquisition<'a, B> {
                 pitch,
                 heading,
             };
-            let lim = &self.cfg.limits;
-            let within = rad_to_as(heading).abs() <= lim.ins_heading_as
-                && rad_to_as(pitch).abs() <= lim.ins_level_as
-                && rad_to_as(roll).abs() <= lim.ins_level_as;
+            // Accepted as the report will decide it: the alignment requirements under their
+            // configured decision rule with this attempt's uncertainty. An attempt inside the
+            // limit but within its guard band (INDETERMINATE) is adjusted again while attempts
+            // remain, rather than left to end the run INDETERMINATE.
+            let outcomes = alignment_outcomes(self.cfg, &self.measurements);
+            let within = outcomes.iter().all(|o| *o == Outcome::Pass);
             (self.on_progress)(
                 &Progress::Note(format!(
                     "alignment attempt {attempt}: heading {:+.1}\", pitch {:+.1}\", roll {:+.1}\" ({})",
@@ -211,9 +225,11 @@ impl<'a, B: Bench> Acquisition<'a, B> {
                     rad_to_as(pitch),
                     rad_to_as(roll),
                     if within {
-                        "within tolerance"
-                    } else {
+                        "accepted"
+                    } else if outcomes.contains(&Outcome::Fail) {
                         "out of tolerance"
+                    } else {
+                        "within tolerance but not with its uncertainty"
                     }
                 )),
                 None,
