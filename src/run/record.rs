@@ -36,44 +36,145 @@ pub(crate) fn log_results(recorder: &Recorder, e: &Evaluation) {
         }
     }
     if let Ok(ch) = recorder.channel::<record::messages::Estimate>() {
-        for (step, name, r) in [
-            ("6", "INS azimuth shaft tilt", &e.ins_shaft),
-            ("7", "star azimuth shaft tilt", &e.star_shaft),
-            ("8a", "pitch shaft (kappa, i), gamma 0", &e.pitch_shaft),
-            ("8b", "pitch shaft (kappa, i), gamma 180", &e.pitch_reversal),
-        ] {
-            if let Some(r) = r {
-                let c = r.tilt.cov_as2;
-                let _ = ch.log(&record::messages::Estimate {
-                    estimator: format!("circle fit with drift: {name}"),
-                    step: step.into(),
-                    parameters: ["t1", "t2"]
-                        .iter()
-                        .enumerate()
-                        .map(|(k, n)| record::messages::Parameter {
-                            name: (*n).into(),
-                            unit: "arcsec".into(),
-                            value: r.tilt.value_as[k],
-                            sigma: r.tilt.sigma_as[k],
-                        })
-                        .collect(),
-                    covariance: vec![c[0][0], c[0][1], c[1][0], c[1][1]],
-                    residuals_arcsec: r
-                        .fit
-                        .residuals_as
-                        .iter()
-                        .flatten()
-                        .copied()
-                        .filter(|v| v.is_finite())
-                        .collect(),
-                    rms_residual_arcsec: r.fit.rms_as,
-                    observations: r.fit.n_used as u32,
-                    degrees_of_freedom: r.tilt.dof,
-                    uncertainty_source: Some(uncertainty_source(r.tilt.source)),
-                });
-            }
+        for est in estimates(e) {
+            let _ = ch.log(&est);
         }
     }
+}
+
+/// A parameter in arcseconds.
+fn arcsec(name: &str, value: f64, sigma: f64) -> record::messages::Parameter {
+    record::messages::Parameter {
+        name: name.into(),
+        unit: "arcsec".into(),
+        value,
+        sigma,
+    }
+}
+
+/// Every estimate of the evaluation as `/estimate` records: the alignment attempts, the offsets
+/// and their repeat, each shaft's tilt and liquid-horizon tie, and the combined pitch tilt, each
+/// with its covariance, degrees of freedom and the source of its uncertainty.
+pub(crate) fn estimates(e: &Evaluation) -> Vec<record::messages::Estimate> {
+    use crate::procedure::estimate::Estimate2;
+    let mut out = Vec::new();
+    let two = |estimator: String,
+               step: &str,
+               names: [&str; 2],
+               t: &Estimate2,
+               fit: Option<&crate::procedure::estimate::CircleFit>| {
+        let c = t.cov_as2;
+        record::messages::Estimate {
+            estimator,
+            step: step.into(),
+            parameters: (0..2)
+                .map(|k| arcsec(names[k], t.value_as[k], t.sigma_as[k]))
+                .collect(),
+            covariance: vec![c[0][0], c[0][1], c[1][0], c[1][1]],
+            residuals_arcsec: fit.map_or_else(Vec::new, |f| {
+                f.residuals_as
+                    .iter()
+                    .flatten()
+                    .copied()
+                    .filter(|v| v.is_finite())
+                    .collect()
+            }),
+            rms_residual_arcsec: fit.map_or(0.0, |f| f.rms_as),
+            observations: fit.map_or(0, |f| f.n_used as u32),
+            degrees_of_freedom: t.dof,
+            uncertainty_source: Some(uncertainty_source(t.source)),
+        }
+    };
+    for a in &e.alignment {
+        let s = a.sigma_as;
+        out.push(record::messages::Estimate {
+            estimator: format!("INS alignment, attempt {}", a.attempt),
+            step: "1-3".into(),
+            parameters: vec![
+                arcsec("roll", a.roll_as, s[0]),
+                arcsec("pitch", a.pitch_as, s[1]),
+                arcsec("heading", a.heading_as, s[2]),
+            ],
+            // Roll, pitch and heading come from different sightings: independent.
+            covariance: vec![
+                s[0] * s[0],
+                0.0,
+                0.0,
+                0.0,
+                s[1] * s[1],
+                0.0,
+                0.0,
+                0.0,
+                s[2] * s[2],
+            ],
+            residuals_arcsec: Vec::new(),
+            rms_residual_arcsec: 0.0,
+            observations: 4,
+            degrees_of_freedom: a.dof,
+            uncertainty_source: Some(uncertainty_source(a.source)),
+        });
+    }
+    for (step, name, o) in [
+        ("4-5", "gimbal-base offsets, exact reduction", &e.offsets),
+        ("9 V2", "gimbal-base offsets, repeat", &e.offsets_repeat),
+    ] {
+        if let Some(o) = o {
+            out.push(record::messages::Estimate {
+                estimator: name.into(),
+                step: step.into(),
+                parameters: vec![
+                    arcsec("rho_x", o.rho_x_as, o.rho_x_sigma_as),
+                    arcsec("rho_y", o.rho_y_as, o.rho_y_sigma_as),
+                    arcsec("dH_z", o.dh_z_deg * 3600.0, o.dh_sigma_as),
+                ],
+                covariance: o.cov_as2.iter().flatten().copied().collect(),
+                residuals_arcsec: Vec::new(),
+                rms_residual_arcsec: 0.0,
+                observations: 8,
+                degrees_of_freedom: o.dof,
+                uncertainty_source: Some(uncertainty_source(o.source)),
+            });
+        }
+    }
+    for (step, name, r) in [
+        ("6", "INS azimuth shaft tilt", &e.ins_shaft),
+        ("7", "star azimuth shaft tilt", &e.star_shaft),
+        ("8a", "pitch shaft (kappa, i), gamma 0", &e.pitch_shaft),
+        ("8b", "pitch shaft (kappa, i), gamma 180", &e.pitch_reversal),
+    ] {
+        let Some(r) = r else { continue };
+        let names = if step.starts_with('8') {
+            ["kappa", "i"]
+        } else {
+            ["t1", "t2"]
+        };
+        out.push(two(
+            format!("circle fit with drift: {name}"),
+            step,
+            names,
+            &r.tilt,
+            Some(&r.fit),
+        ));
+        if let Some(tie) = &r.tie {
+            out.push(two(
+                format!("liquid-horizon tie: {name}"),
+                step,
+                ["t1", "t2"],
+                tie,
+                None,
+            ));
+        }
+    }
+    if let Some(t) = &e.eps_theta {
+        out.push(two(
+            "pitch shaft (kappa, i), 8a and 8b combined".into(),
+            "8",
+            ["kappa", "i"],
+            t,
+            None,
+        ));
+    }
+    out
 }
 
 fn uncertainty_source(
@@ -179,4 +280,50 @@ pub(crate) fn sanitize(s: &str) -> String {
             }
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_estimate_of_the_evaluation_goes_to_the_log_with_its_covariance() {
+        let cfg = crate::config::BenchConfig::from_toml(
+            include_str!("../../bench-configs/default.toml"),
+            "default.toml",
+        )
+        .unwrap();
+        let e = crate::simbench::direct::run_direct(&cfg).unwrap();
+        let logged = estimates(&e);
+        let steps: Vec<&str> = logged.iter().map(|x| x.step.as_str()).collect();
+        // Two alignment attempts, the offsets and their repeat, the four fits, the two ties and
+        // the combined pitch tilt.
+        assert_eq!(
+            steps,
+            [
+                "1-3", "1-3", "4-5", "9 V2", "6", "6", "7", "7", "8a", "8b", "8"
+            ],
+            "{logged:#?}"
+        );
+        for x in &logged {
+            let n = x.parameters.len();
+            assert_eq!(x.covariance.len(), n * n, "{}", x.estimator);
+            for (k, p) in x.parameters.iter().enumerate() {
+                assert!(p.sigma > 0.0, "{}: {}", x.estimator, p.name);
+                assert!((x.covariance[k * n + k].sqrt() - p.sigma).abs() < 1e-9);
+            }
+            assert!(x.uncertainty_source.is_some());
+        }
+        let off = e.offsets.as_ref().unwrap();
+        let o = &logged[2];
+        assert_eq!(o.parameters[0].value, off.rho_x_as);
+        assert_eq!(o.parameters[2].value, off.dh_z_deg * 3600.0);
+        assert_eq!(o.covariance[1], off.cov_as2[0][1]);
+        let last = e.alignment.last().unwrap();
+        assert_eq!(logged[1].parameters[2].value, last.heading_as);
+        assert_eq!(
+            logged[10].parameters[1].value,
+            e.eps_theta.unwrap().value_as[1]
+        );
+    }
 }
