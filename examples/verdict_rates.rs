@@ -163,6 +163,29 @@ fn main() {
         "tilt components beyond k(nu) reported sigma: {beyond_tilt_k} of {n_tilt} ({:.2} %)",
         100.0 * beyond_tilt_k as f64 / n_tilt as f64
     );
+    // The pitch reversal: the scatter of the 8a − 8b difference against its reported σ.
+    for (k, name) in ["kappa", "i"].iter().enumerate() {
+        let (d, s): (Vec<f64>, Vec<f64>) = def
+            .iter()
+            .map(|e| {
+                let (a, b) = (
+                    e.pitch_shaft.as_ref().expect("8a").tilt,
+                    e.pitch_reversal.as_ref().expect("8b").tilt,
+                );
+                (
+                    a.value_as[k] - b.value_as[k],
+                    a.sigma_as[k].powi(2) + b.sigma_as[k].powi(2),
+                )
+            })
+            .unzip();
+        let reported = mean(&s).sqrt();
+        println!(
+            "pitch reversal 8a - 8b, {name}: scatter {:.4}\", reported sigma {reported:.4}\" (ratio {:.3}), mean {:+.4}\"",
+            std_of(&d),
+            std_of(&d) / reported,
+            mean(&d)
+        );
+    }
     rejection(&def, "within specification");
 
     for (over, what) in [(1.10, "10 %"), (1.01, "1 %")] {

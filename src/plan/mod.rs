@@ -123,7 +123,9 @@ pub fn command(
     };
     let limits_met = proposed
         .as_ref()
-        .map_or(report.warnings.is_empty(), |o| o.after.meets_limits);
+        .map_or(report.sigma.iter().all(|e| e.meets_limit()), |o| {
+            o.after.meets_limits
+        });
     let text = if json {
         #[derive(serde::Serialize)]
         struct Out<'a> {

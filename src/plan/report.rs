@@ -104,7 +104,8 @@ pub struct PlanReport {
     pub wire: Vec<WireLine>,
     /// Predicted 1-sigma of every estimate.
     pub sigma: Vec<EstimateSigma>,
-    /// Limits the plan cannot meet.
+    /// Limits the plan cannot meet, and risks it runs (a repeat tolerance tight for the plan's
+    /// uncertainty).
     pub warnings: Vec<String>,
 }
 
@@ -189,7 +190,8 @@ impl PlanReport {
             })
             .collect();
         let sigma = plan.sigma(cfg)?;
-        let warnings = sigma::warnings(&sigma);
+        let mut warnings = sigma::warnings(&sigma);
+        warnings.extend(sigma::repeat_warning(&sigma, cfg.limits.calib_repeat_as));
         let noise: Vec<String> = cfg
             .theodolites
             .keys()

@@ -277,6 +277,42 @@ pub fn predict(cfg: &BenchConfig, actions: &[Planned]) -> Result<Vec<EstimateSig
     Ok(out)
 }
 
+/// The chance that the V2 repeat of a unit within specification (offsets that do not change)
+/// exceeds the repeat tolerance `tolerance_as` in one of its three components: each change is
+/// the difference of two independent reductions of the plan, 1-sigma `√2 σ`, and is decided by
+/// simple acceptance against the tolerance.
+pub fn repeat_false_rejection(estimates: &[EstimateSigma], tolerance_as: f64) -> Option<f64> {
+    use statrs::function::erf::erfc;
+    let offsets = estimates.iter().find(|e| e.id == "offsets")?;
+    let within: f64 = offsets
+        .sigma_as
+        .iter()
+        .map(|s| {
+            1.0 - erfc(tolerance_as / (std::f64::consts::SQRT_2 * s) / std::f64::consts::SQRT_2)
+        })
+        .product();
+    Some(1.0 - within)
+}
+
+/// Above this predicted false-rejection rate of the repeat (V2) the plan warns.
+pub const REPEAT_FALSE_REJECTION_WARN: f64 = 1e-3;
+
+/// A warning when the repeat tolerance is tight for the plan's uncertainty of the offsets.
+pub fn repeat_warning(estimates: &[EstimateSigma], tolerance_as: f64) -> Option<String> {
+    let p = repeat_false_rejection(estimates, tolerance_as)?;
+    let offsets = estimates.iter().find(|e| e.id == "offsets")?;
+    (p > REPEAT_FALSE_REJECTION_WARN).then(|| {
+        format!(
+            "repeat of the offsets (step 9 V2): the change between the two reductions has a \
+             predicted 1-sigma of up to {:.2}\", so a unit within specification exceeds \
+             limits.calib_repeat_as = {tolerance_as}\" in {:.2} % of runs: take more plan.sets \
+             or widen limits.calib_repeat_as",
+            std::f64::consts::SQRT_2 * offsets.worst_as(),
+            100.0 * p
+        )
+    })
+}
+
 /// A warning for every estimate whose predicted 1-sigma exceeds its configured limit.
 pub fn warnings(estimates: &[EstimateSigma]) -> Vec<String> {
     estimates
@@ -297,4 +333,56 @@ pub fn warnings(estimates: &[EstimateSigma]) -> Vec<String> {
             )
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plan::report::PlanReport;
+
+    fn plan(sets: u32) -> PlanReport {
+        let mut cfg = BenchConfig::from_toml(
+            include_str!("../../bench-configs/default.toml"),
+            "default.toml",
+        )
+        .unwrap();
+        cfg.plan.sets = sets;
+        PlanReport::new(&cfg).unwrap()
+    }
+
+    #[test]
+    fn a_repeat_tolerance_tight_for_one_set_is_a_warning_with_its_rate() {
+        // Two sets: the change's σ is about 0.66″ against 3″, far beyond 4σ: no warning.
+        let two = plan(2);
+        let p2 = repeat_false_rejection(&two.sigma, 3.0).unwrap();
+        assert!(p2 < 1e-4, "{p2}");
+        assert!(two.warnings.iter().all(|w| !w.contains("V2")));
+        // One set: σ about 0.93″; the direct simulation's 1000 seeds fail the tolerance in
+        // 5 (docs/method/uncertainty.md §7), the prediction is about 0.4 %.
+        let one = plan(1);
+        let p1 = repeat_false_rejection(&one.sigma, 3.0).unwrap();
+        assert!((0.002..0.008).contains(&p1), "{p1}");
+        let w = one
+            .warnings
+            .iter()
+            .find(|w| w.contains("V2"))
+            .expect("a warning");
+        assert!(
+            w.contains("calib_repeat_as = 3\"") && w.contains(" % of runs"),
+            "{w}"
+        );
+        // A known normal tail: σ = 1 per component, tolerance √2·3 ⇒ z = 3 per component.
+        let unit = [EstimateSigma {
+            id: "offsets",
+            name: "gimbal-base offsets",
+            step: "4-5",
+            components: vec!["dh_z", "rho_x", "rho_y"],
+            sigma_as: vec![1.0; 3],
+            cond: None,
+            limit_as: None,
+        }];
+        let p = repeat_false_rejection(&unit, 3.0 * std::f64::consts::SQRT_2).unwrap();
+        let one_tail: f64 = 0.002_699_796;
+        assert!((p - (1.0 - (1.0 - one_tail).powi(3))).abs() < 1e-8, "{p}");
+    }
 }
