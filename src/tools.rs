@@ -224,25 +224,32 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
             Err(crate::record::RecordError::NoSuchTopic { .. }) if interrupted => None,
             Err(e) => return Err(e.into()),
         };
-    let recomputed = [
-        &e.ins_shaft,
-        &e.star_shaft,
-        &e.pitch_shaft,
-        &e.pitch_reversal,
-    ];
+    // Matched by step and estimator (an older log may lack some of them), compared value by
+    // value: the log alone must give back exactly what the run logged.
+    let recomputed = crate::run::record::estimates(&e);
     let recorded_estimates = recorded.as_deref().unwrap_or_default();
-    let mut identical =
-        recorded_estimates.len() == recomputed.iter().filter(|r| r.is_some()).count();
-    for (rec, now) in recorded_estimates
-        .iter()
-        .zip(recomputed.iter().filter_map(|r| r.as_ref()))
-    {
-        for (k, p) in rec.parameters.iter().enumerate() {
-            if p.value != now.tilt.value_as[k] || p.sigma != now.tilt.sigma_as[k] {
+    let mut identical = recorded_estimates.len() == recomputed.len();
+    for rec in recorded_estimates {
+        let Some(now) = recomputed
+            .iter()
+            .find(|n| n.step == rec.step && n.estimator == rec.estimator)
+        else {
+            identical = false;
+            println!(
+                "step {} {}: recorded, not recomputed from the measurements",
+                rec.step, rec.estimator
+            );
+            continue;
+        };
+        if rec.parameters.len() != now.parameters.len() || rec.covariance != now.covariance {
+            identical = false;
+        }
+        for (p, q) in rec.parameters.iter().zip(&now.parameters) {
+            if p.value != q.value || p.sigma != q.sigma {
                 identical = false;
                 println!(
                     "step {} {}: recorded {} ± {}, recomputed {} ± {}",
-                    rec.step, p.name, p.value, p.sigma, now.tilt.value_as[k], now.tilt.sigma_as[k]
+                    rec.step, p.name, p.value, p.sigma, q.value, q.sigma
                 );
             }
         }
