@@ -42,6 +42,13 @@ pub const FUNCTIONS: [&str; 8] = [
     "procedure",
 ];
 
+/// Whether `function` answers with values that may be absent (`null`: a step not measured,
+/// infinite degrees of freedom), so that its outputs are not checked for `null`s as numbers that
+/// could not be computed (the evaluation reports those in `problems`).
+pub fn answers_may_be_absent(function: &str) -> bool {
+    matches!(function, "evaluate" | "procedure")
+}
+
 /// The work of one case of these functions, in the units of `MAX_WORK` (a whole procedure is
 /// about a million model evaluations).
 pub fn work(function: &str, inputs: Option<&Value>) -> Option<u64> {

@@ -158,7 +158,11 @@ pub fn eval_document(text: &str) -> Result<EvalOutcome, DocumentError> {
             let mut obj = Map::new();
             obj.insert("id".into(), id);
             let answer = eval_case(case, k).and_then(|v| {
-                if has_absent_values(case) {
+                if case
+                    .get("function")
+                    .and_then(Value::as_str)
+                    .is_some_and(bench::answers_may_be_absent)
+                {
                     // An evaluation's `null`s are values that are absent (a step not measured,
                     // infinite degrees of freedom), documented as such.
                     return Ok(v);
@@ -197,14 +201,6 @@ fn inputs<T: DeserializeOwned>(case: &Value) -> Result<T, String> {
             format!("inputs.{path}: {}", e.inner())
         }
     })
-}
-
-/// Whether the case's function answers with values that may be absent (`null`).
-fn has_absent_values(case: &Value) -> bool {
-    matches!(
-        case.get("function").and_then(Value::as_str),
-        Some("evaluate" | "procedure")
-    )
 }
 
 fn eval_case(case: &Value, index: usize) -> Result<Value, String> {

@@ -96,17 +96,9 @@ pub(crate) fn estimates(e: &Evaluation) -> Vec<record::messages::Estimate> {
                 arcsec("heading", a.heading_as, s[2]),
             ],
             // Roll, pitch and heading come from different sightings: independent.
-            covariance: vec![
-                s[0] * s[0],
-                0.0,
-                0.0,
-                0.0,
-                s[1] * s[1],
-                0.0,
-                0.0,
-                0.0,
-                s[2] * s[2],
-            ],
+            covariance: (0..3)
+                .flat_map(|i| (0..3).map(move |j| if i == j { s[i] * s[i] } else { 0.0 }))
+                .collect(),
             residuals_arcsec: Vec::new(),
             rms_residual_arcsec: 0.0,
             observations: 4,
