@@ -62,8 +62,9 @@ pub fn work(function: &str, inputs: Option<&Value>) -> Option<u64> {
         // A whole default procedure (~0.1 s): at most ten of them in one document; the plan's
         // own size is bounded in the case.
         "procedure" => Some(20_000_000),
-        // An evaluation (with V4's Monte Carlo) of a whole run: at most about a hundred.
-        "evaluate" => Some(2_000_000 + len("measurements").saturating_mul(1_000)),
+        // An evaluation (with V4's Monte Carlo) grows with the run's measurements: a whole run's
+        // (~220 sightings) costs about as much as a procedure, so about ten of them.
+        "evaluate" => Some(100_000 + len("measurements").saturating_mul(70_000)),
         f if FUNCTIONS.contains(&f) => Some(1),
         _ => None,
     }

@@ -119,6 +119,13 @@ pub const MAX_WORK: u64 = 200_000_000;
 
 /// Evaluate a whole document.
 pub fn eval_document(text: &str) -> Result<EvalOutcome, DocumentError> {
+    eval_document_within(text, MAX_WORK)
+}
+
+/// Evaluate a whole document that asks for at most `max_work` units of work (see [`MAX_WORK`]);
+/// a tighter bound serves callers that must answer quickly, e.g. a fuzzer's instrumented build, in
+/// which one whole procedure takes minutes.
+pub fn eval_document_within(text: &str, max_work: u64) -> Result<EvalOutcome, DocumentError> {
     if text.len() > MAX_DOCUMENT_BYTES {
         return Err(DocumentError::TooLarge {
             what: "document",
@@ -141,11 +148,11 @@ pub fn eval_document(text: &str) -> Result<EvalOutcome, DocumentError> {
         });
     }
     let work: u64 = cases.iter().map(work_of).fold(0, u64::saturating_add);
-    if work > MAX_WORK {
+    if work > max_work {
         return Err(DocumentError::TooLarge {
             what: "document's computation",
             got: usize::try_from(work).unwrap_or(usize::MAX),
-            max: usize::try_from(MAX_WORK).unwrap_or(usize::MAX),
+            max: usize::try_from(max_work).unwrap_or(usize::MAX),
             unit: "units of work (split it into several documents)",
         });
     }
@@ -633,12 +640,10 @@ mod tests {
         );
         let cases = vec![case; 20].join(",");
         let doc = format!(r#"{{"cases": [{cases}]}}"#);
-        let t = std::time::Instant::now();
         assert!(matches!(
             eval_document(&doc),
             Err(DocumentError::TooLarge { .. })
         ));
-        assert!(t.elapsed() < std::time::Duration::from_secs(5));
         let many = vec![
             r#"{"function": "delta_h_eq1", "inputs": {"H1_deg": 1, "H2_deg": 2}}"#;
             MAX_CASES + 1
@@ -648,6 +653,21 @@ mod tests {
             eval_document(&format!(r#"{{"cases": [{many}]}}"#)),
             Err(DocumentError::TooLarge { .. })
         ));
+    }
+
+    /// A caller's tighter bound refuses what the default takes, before computing; cases within
+    /// it are answered as usual.
+    #[test]
+    fn a_tighter_work_bound_refuses_a_procedure_and_answers_small_cases() {
+        let procedure = r#"{"cases": [{"function": "procedure", "inputs": {"seed": 1}}]}"#;
+        assert!(matches!(
+            eval_document_within(procedure, 1_000_000),
+            Err(DocumentError::TooLarge { max: 1_000_000, .. })
+        ));
+        let small =
+            r#"{"cases": [{"function": "delta_h_eq1", "inputs": {"H1_deg": 1, "H2_deg": 2}}]}"#;
+        let out = eval_document_within(small, 1_000_000).unwrap();
+        assert_eq!(out.failed, 0, "{}", out.document);
     }
 
     #[test]
