@@ -10,6 +10,23 @@ use shaftcal::budget::{self, BudgetConfig};
 use shaftcal::cli::{BudgetArgs, Cli, Command, McapCommand, ModelCommand, SimCommand};
 use shaftcal::procedure::requirements::Outcome;
 
+/// `print!` that returns the error instead of panicking, so that a reader who closes the pipe
+/// (`shaftcal results runs | head`) ends the command quietly (see `main`).
+macro_rules! out {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        write!(std::io::stdout().lock(), $($arg)*)
+    }};
+}
+
+/// `println!` that returns the error instead of panicking.
+macro_rules! outln {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout().lock(), $($arg)*)
+    }};
+}
+
 mod results_cmd;
 
 fn main() -> ExitCode {
@@ -17,11 +34,22 @@ fn main() -> ExitCode {
     shaftcal::record::log::init();
     match run(cli) {
         Ok(code) => code,
+        // The reader of the output went away (`| head`): nothing to tell it, as with any
+        // command-line tool whose output is cut short.
+        Err(e) if closed_output(&e) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(2)
         }
     }
+}
+
+/// Whether `e` is a write to a pipe whose reader has closed it.
+fn closed_output(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
 }
 
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
@@ -43,7 +71,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             simulated,
         } => {
             let out = shaftcal::plan::command(&config, json, optimise, simulated)?;
-            print!("{}", out.text);
+            out!("{}", out.text)?;
             Ok(ExitCode::from(u8::from(!out.limits_met)))
         }
         Command::Sim(SimCommand::Serve {
@@ -78,9 +106,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Ports { json } => {
             let ports = shaftcal::ports::list();
             if json {
-                println!("{}", serde_json::to_string_pretty(&ports)?);
+                outln!("{}", serde_json::to_string_pretty(&ports)?)?;
             } else {
-                print!("{}", ports.text());
+                out!("{}", ports.text())?;
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -88,12 +116,12 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Analyze { run, out } => shaftcal::tools::analyze(&run, out.as_deref()),
         Command::Mcap(McapCommand::Info { file }) => {
             let info = shaftcal::record::info(&file)?;
-            print!("{info}");
+            out!("{info}")?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Mcap(McapCommand::Doctor { file }) => {
             let report = shaftcal::record::doctor(&file)?;
-            print!("{report}");
+            out!("{report}")?;
             Ok(if report.is_healthy() {
                 ExitCode::SUCCESS
             } else {
@@ -103,7 +131,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Mcap(McapCommand::Recover { file, out }) => {
             let out = out.unwrap_or_else(|| file.with_extension("recovered.mcap"));
             let report = shaftcal::record::recover(&file, &out)?;
-            print!("{report}");
+            out!("{report}")?;
             // As `mcap recover` does: 0 nothing lost, 3 something lost, 1 nothing recovered.
             Ok(if report.messages_recovered == 0 {
                 ExitCode::from(1)
@@ -229,7 +257,7 @@ fn model_eval(file: Option<std::path::PathBuf>) -> anyhow::Result<ExitCode> {
     };
     match shaftcal::model_eval::eval_document(&text) {
         Ok(out) => {
-            println!("{}", serde_json::to_string_pretty(&out.document)?);
+            outln!("{}", serde_json::to_string_pretty(&out.document)?)?;
             if out.failed > 0 {
                 eprintln!("{} case(s) failed: see their \"error\" fields", out.failed);
                 Ok(ExitCode::from(1))
@@ -267,13 +295,13 @@ fn model_budget(args: BudgetArgs) -> anyhow::Result<ExitCode> {
     let written = budget::report::write_all(&args.out, &cfg, &result, mc.as_ref())?;
     if args.json {
         let doc = serde_json::json!({ "budget": result, "monte_carlo": mc, "files": written });
-        println!("{}", serde_json::to_string_pretty(&doc)?);
+        outln!("{}", serde_json::to_string_pretty(&doc)?)?;
     } else {
-        print!("{}", budget::report::summary_text(&result, mc.as_ref()));
-        println!();
-        println!("Wrote {} files to {}:", written.len(), args.out.display());
+        out!("{}", budget::report::summary_text(&result, mc.as_ref()))?;
+        outln!()?;
+        outln!("Wrote {} files to {}:", written.len(), args.out.display())?;
         for p in &written {
-            println!("  {}", p.display());
+            outln!("  {}", p.display())?;
         }
     }
     Ok(ExitCode::SUCCESS)

@@ -15,7 +15,7 @@ use shaftcal::results::record::outcome_of;
 use shaftcal::results::{ResultsDb, ResultsUrl, chart, import, outbox, render, spc};
 
 fn print_json<T: serde::Serialize>(v: &T) -> anyhow::Result<()> {
-    println!("{}", serde_json::to_string_pretty(v)?);
+    outln!("{}", serde_json::to_string_pretty(v)?)?;
     Ok(())
 }
 
@@ -63,7 +63,7 @@ pub async fn run(args: ResultsArgs) -> anyhow::Result<ExitCode> {
             if args.json {
                 print_json(&rows)?;
             } else {
-                print!("{}", render::runs_table(&rows));
+                out!("{}", render::runs_table(&rows))?;
             }
             ExitCode::SUCCESS
         }
@@ -72,7 +72,7 @@ pub async fn run(args: ResultsArgs) -> anyhow::Result<ExitCode> {
             if args.json {
                 print_json(&h)?;
             } else {
-                print!("{}", render::unit_history(&h));
+                out!("{}", render::unit_history(&h))?;
             }
             if h.runs.is_empty() {
                 ExitCode::from(1)
@@ -100,9 +100,9 @@ pub async fn run(args: ResultsArgs) -> anyhow::Result<ExitCode> {
             if args.json {
                 print_json(&serde_json::json!({ "series": series, "chart": c }))?;
             } else {
-                print!("{}", render::trend(&series, c.as_ref()));
+                out!("{}", render::trend(&series, c.as_ref()))?;
                 if let Some(path) = &html {
-                    println!("  chart: {}", path.display());
+                    outln!("  chart: {}", path.display())?;
                 }
             }
             ExitCode::SUCCESS
@@ -117,7 +117,7 @@ pub async fn run(args: ResultsArgs) -> anyhow::Result<ExitCode> {
             if args.json {
                 print_json(&h)?;
             } else {
-                print!("{}", render::bench(&h));
+                out!("{}", render::bench(&h))?;
             }
             if h.iter().any(|i| !i.warnings.is_empty()) {
                 ExitCode::from(1)
@@ -141,7 +141,7 @@ pub async fn run(args: ResultsArgs) -> anyhow::Result<ExitCode> {
         }
         ResultsCommand::Import { dirs } => {
             let t = import::import(&db, &dirs).await;
-            print!("{}", render::tally("import", &t));
+            out!("{}", render::tally("import", &t))?;
             if t.is_ok() {
                 ExitCode::SUCCESS
             } else {
@@ -150,10 +150,10 @@ pub async fn run(args: ResultsArgs) -> anyhow::Result<ExitCode> {
         }
         ResultsCommand::Sync => {
             let t = outbox::sync(&db, &runs).await;
-            print!(
+            out!(
                 "{}",
                 render::tally(&format!("sync of {} into {}", runs.display(), db.url()), &t)
-            );
+            )?;
             if t.is_ok() {
                 ExitCode::SUCCESS
             } else {

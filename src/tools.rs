@@ -1,6 +1,7 @@
 //! The smaller subcommands: `probe` (identify every instrument and drive), `analyze` (re-run the
 //! evaluation from a run's log alone) and `sweep` (an ad-hoc recorded sweep).
 
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -37,23 +38,20 @@ pub async fn probe(config: &Path) -> anyhow::Result<ExitCode> {
         };
         match crate::geocom::probe(&port, t.baud, client_options(t)).await {
             Ok(info) => match crate::run::connect::check_instrument(name, &port, t, &info) {
-                Ok(()) => println!(
-                    "{}",
-                    serde_json::json!({"theodolite": name, "port": port, "info": info})
-                ),
+                Ok(()) => {
+                    emit(&serde_json::json!({"theodolite": name, "port": port, "info": info}))
+                }
                 Err(e) => {
                     all_ok = false;
-                    println!(
-                        "{}",
-                        serde_json::json!({"theodolite": name, "port": port, "info": info, "error": e.to_string(), "kind": e.stop_kind()})
+                    emit(
+                        &serde_json::json!({"theodolite": name, "port": port, "info": info, "error": e.to_string(), "kind": e.stop_kind()}),
                     );
                 }
             },
             Err(e) => {
                 all_ok = false;
-                println!(
-                    "{}",
-                    serde_json::json!({"theodolite": name, "port": port, "error": e.to_string(), "kind": e.stop_kind()})
+                emit(
+                    &serde_json::json!({"theodolite": name, "port": port, "error": e.to_string(), "kind": e.stop_kind()}),
                 );
             }
         }
@@ -82,19 +80,15 @@ pub async fn probe(config: &Path) -> anyhow::Result<ExitCode> {
                     .map(|e| e.to_string())
                 });
                 all_ok &= error.is_none();
-                println!(
-                    "{}",
-                    serde_json::json!({"axis": axis, "can": link, "node": report, "error": error})
+                emit(
+                    &serde_json::json!({"axis": axis, "can": link, "node": report, "error": error}),
                 );
             }
             tasks.shutdown();
         }
         Err(e) => {
             all_ok = false;
-            println!(
-                "{}",
-                serde_json::json!({"can": link, "error": e.to_string(), "kind": e.stop_kind()})
-            );
+            emit(&serde_json::json!({"can": link, "error": e.to_string(), "kind": e.stop_kind()}));
         }
     }
     if let Some(d) = devices {
@@ -235,10 +229,12 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
             .find(|n| n.step == rec.step && n.estimator == rec.estimator)
         else {
             identical = false;
-            println!(
+            writeln!(
+                std::io::stdout().lock(),
                 "step {} {}: recorded, not recomputed from the measurements",
-                rec.step, rec.estimator
-            );
+                rec.step,
+                rec.estimator
+            )?;
             continue;
         };
         if rec.parameters.len() != now.parameters.len() || rec.covariance != now.covariance {
@@ -247,10 +243,16 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
         for (p, q) in rec.parameters.iter().zip(&now.parameters) {
             if p.value != q.value || p.sigma != q.sigma {
                 identical = false;
-                println!(
+                writeln!(
+                    std::io::stdout().lock(),
                     "step {} {}: recorded {} ± {}, recomputed {} ± {}",
-                    rec.step, p.name, p.value, p.sigma, q.value, q.sigma
-                );
+                    rec.step,
+                    p.name,
+                    p.value,
+                    p.sigma,
+                    q.value,
+                    q.sigma
+                )?;
             }
         }
     }
@@ -289,10 +291,17 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
     };
     let files = write_reports(&dir, &header, &cfg, &e, &ms)?;
     for r in &e.requirements {
-        println!("  {:<8} {:<34} {}", r.outcome.as_str(), r.id, r.detail);
+        writeln!(
+            std::io::stdout().lock(),
+            "  {:<8} {:<34} {}",
+            r.outcome.as_str(),
+            r.id,
+            r.detail
+        )?;
     }
     match recorded {
-        Some(_) => println!(
+        Some(_) => writeln!(
+            std::io::stdout().lock(),
             "\n{} measurements re-analysed; estimates {} the recorded ones.",
             ms.len(),
             if identical {
@@ -300,14 +309,15 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
             } else {
                 "DIFFER from"
             }
-        ),
+        )?,
         None => {
             let missing: Vec<&str> = crate::procedure::measure::Step::PROCEDURE
                 .iter()
                 .filter(|s| !ms.iter().any(|m| m.step == **s))
                 .map(|s| s.title())
                 .collect();
-            println!(
+            writeln!(
+                std::io::stdout().lock(),
                 "\nthe run was interrupted: {} measurements evaluated (it logged no estimates to compare with); not measured: {}.",
                 ms.len(),
                 if missing.is_empty() {
@@ -315,13 +325,13 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
                 } else {
                     missing.join(", ")
                 }
-            );
+            )?;
         }
     }
     for f in files {
-        println!("  {}", f.display());
+        writeln!(std::io::stdout().lock(), "  {}", f.display())?;
     }
-    println!("VERDICT: {}", e.verdict.as_str());
+    writeln!(std::io::stdout().lock(), "VERDICT: {}", e.verdict.as_str())?;
     Ok(ExitCode::from(if identical || recorded.is_none() {
         e.verdict.exit_code()
     } else {
@@ -329,11 +339,17 @@ pub fn analyze(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
     }))
 }
 
+/// One line of `probe`'s report on standard output. A reader who closed the pipe loses the
+/// report, not the probe: its outcome is the exit status.
+fn emit(line: &serde_json::Value) {
+    use std::io::Write as _;
+    let _ = writeln!(std::io::stdout().lock(), "{line}");
+}
+
 /// `shaftcal sweep`: see [`crate::run::ad_hoc_sweep`].
 pub async fn sweep(args: crate::cli::SweepArgs) -> anyhow::Result<ExitCode> {
     let report = crate::run::ad_hoc_sweep(&args).await?;
     // The outcome is the exit code even if nobody reads standard output any more.
-    use std::io::Write as _;
     let _ = write!(std::io::stdout().lock(), "{}", report.text);
     Ok(ExitCode::from(report.outcome.exit_code()))
 }

@@ -318,3 +318,23 @@ fn bad_flag_is_a_clear_message_not_a_panic() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("expected 2"));
 }
+
+/// A reader who closes the pipe early (`shaftcal model eval doc.json | head -1`) ends the command
+/// quietly, not with a panic.
+#[test]
+fn a_closed_output_pipe_ends_the_command_quietly() {
+    let doc = reference("model-eval-examples.json");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_shaftcal"))
+        .args(["model", "eval", doc.to_str().unwrap()])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn shaftcal");
+    // Closed before the answer is computed: its write meets a pipe without a reader (EPIPE).
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(out.status.success(), "{:?}: {stderr}", out.status);
+}
