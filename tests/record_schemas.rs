@@ -286,7 +286,7 @@ fn sweep_recording(dir: &Path) -> PathBuf {
         &cfg,
     )
     .unwrap();
-    let args = shaftcal::cli::SweepArgs {
+    let args = shaftcal::run::SweepRequest {
         config: cfg,
         axis: "star_pitch".into(),
         from: -40.0,

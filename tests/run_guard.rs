@@ -244,7 +244,7 @@ async fn probe_reports_a_drive_without_heartbeat_as_an_error() {
     r.drives.inject(2, Fault::HeartbeatStop(true)).await;
     for (n, bad) in [(1u8, false), (2, true)] {
         let node = shaftcal::canopen::NodeId::new(n).unwrap();
-        let (report, error) = shaftcal::tools::probe_drive(&r.master, node, 500).await;
+        let (report, error) = shaftcal::canopen::probe::probe_drive(&r.master, node, 500).await;
         assert!(report.identity.is_some(), "the drive answers SDOs");
         assert_eq!(error.is_some(), bad, "node {n}: {error:?}");
         if let Some(e) = error {

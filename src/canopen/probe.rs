@@ -120,6 +120,39 @@ pub async fn probe_node(master: &Master, node: NodeId, heartbeat_wait: Duration)
     r
 }
 
+/// Probe one drive: its heartbeat period (0x1017) first, then identity and state, waiting for a
+/// heartbeat 1.5 periods (and a margin). A drive that answers no SDO or sends no heartbeat is an
+/// error, with what to check.
+pub async fn probe_drive(
+    master: &Master,
+    node: NodeId,
+    consumer_timeout_ms: u64,
+) -> (NodeReport, Option<String>) {
+    master.register(node);
+    let period = master
+        .read_u16(node, Address::new(obj::HEARTBEAT_TIME, 0))
+        .await;
+    let wait_ms = match &period {
+        Ok(p) if *p > 0 => u64::from(*p) * 3 / 2 + 50,
+        _ => consumer_timeout_ms.max(500),
+    };
+    let report = probe_node(master, node, Duration::from_millis(wait_ms)).await;
+    let error = match (&period, report.nmt_state) {
+        (Err(e), _) => Some(format!(
+            "node {node} does not answer ({e}): check its power, node id, the bitrate and the bus termination"
+        )),
+        (Ok(0), _) => Some(format!(
+            "node {node}: its heartbeat producer is off (0x1017 = 0): a lost link could not be detected; set 0x1017 or let `shaftcal run` write it"
+        )),
+        (Ok(_), None | Some(NmtState::BootUp)) => Some(format!(
+            "node {node}: no heartbeat within {wait_ms} ms (0x1017 = {} ms): check the drive's heartbeat producer and the bus",
+            period.as_ref().map_or(0, |p| *p)
+        )),
+        _ => report.error.clone(),
+    };
+    (report, error)
+}
+
 /// Start a master on `bus`, probe `nodes` one after the other, stop the master.
 pub async fn probe<B: CanBus>(bus: B, nodes: &[NodeId], config: MasterConfig) -> Vec<NodeReport> {
     let (master, tasks) = Master::start(bus, config);

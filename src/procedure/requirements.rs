@@ -23,18 +23,6 @@ pub enum Outcome {
 }
 
 impl Outcome {
-    /// The process exit status of a run with this verdict: 0 PASS, 1 FAIL, 2 ERROR, 3 ABORTED,
-    /// 4 INDETERMINATE.
-    pub fn exit_code(self) -> u8 {
-        match self {
-            Outcome::Pass => 0,
-            Outcome::Fail => 1,
-            Outcome::Error => 2,
-            Outcome::Aborted => 3,
-            Outcome::Indeterminate => 4,
-        }
-    }
-
     /// The word printed and recorded.
     pub fn as_str(self) -> &'static str {
         match self {
@@ -467,8 +455,6 @@ mod tests {
         assert_eq!(verdict(&[ok.clone(), nan], None), Outcome::Error);
         assert_eq!(verdict(&[ok], Some(Outcome::Aborted)), Outcome::Aborted);
         assert_eq!(verdict(&[], None), Outcome::Error);
-        assert_eq!(Outcome::Aborted.exit_code(), 3);
-        assert_eq!(Outcome::Indeterminate.exit_code(), 4);
     }
 
     #[test]

@@ -42,7 +42,7 @@ use crate::procedure::requirements::Outcome;
 use crate::record::{Recorder, RecorderOptions};
 
 pub use self::record::MeasurementRecord;
-pub use self::sweep::ad_hoc_sweep;
+pub use self::sweep::{SweepRequest, ad_hoc_sweep};
 
 /// Options of a run.
 #[derive(Debug, Clone, Default)]
@@ -522,7 +522,7 @@ pub(crate) fn new_run_folder(root: &Path, prefix: &str) -> Result<(String, PathB
 
 /// The plan's predictions next to what the run achieved, for the report; a plan that cannot be
 /// predicted leaves them out of the report and says why in the log.
-pub(crate) fn plan_figures(
+pub fn plan_figures(
     cfg: &BenchConfig,
     e: &Evaluation,
     steps: &[crate::procedure::report::StepDuration],

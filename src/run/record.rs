@@ -55,7 +55,7 @@ fn arcsec(name: &str, value: f64, sigma: f64) -> record::messages::Parameter {
 /// Every estimate of the evaluation as `/estimate` records: the alignment attempts, the offsets
 /// and their repeat, each shaft's tilt and liquid-horizon tie, and the combined pitch tilt, each
 /// with its covariance, degrees of freedom and the source of its uncertainty.
-pub(crate) fn estimates(e: &Evaluation) -> Vec<record::messages::Estimate> {
+pub fn estimates(e: &Evaluation) -> Vec<record::messages::Estimate> {
     use crate::procedure::estimate::Estimate2;
     let mut out = Vec::new();
     let two = |estimator: String,

@@ -42,8 +42,27 @@ pub struct SweepSummary {
     pub text: String,
 }
 
+/// What to sweep (the flags of `shaftcal sweep`).
+#[derive(Debug, Clone)]
+pub struct SweepRequest {
+    /// The bench configuration.
+    pub config: std::path::PathBuf,
+    /// The axis: `ins_azimuth`, `star_azimuth` or `star_pitch`.
+    pub axis: String,
+    /// First position, degrees.
+    pub from: f64,
+    /// Last position, degrees.
+    pub to: f64,
+    /// Step, degrees.
+    pub step: f64,
+    /// Station whose theodolite reads at each position (e.g. `S6`).
+    pub station: String,
+    /// Output folder; the configuration's `output_dir` when absent.
+    pub out: Option<std::path::PathBuf>,
+}
+
 /// The sweep: see the module documentation.
-pub async fn ad_hoc_sweep(args: &crate::cli::SweepArgs) -> Result<SweepSummary, RunError> {
+pub async fn ad_hoc_sweep(args: &SweepRequest) -> Result<SweepSummary, RunError> {
     let mut shutdown = Shutdown::install().map_err(RunError::Signals)?;
     let cfg = BenchConfig::from_file(&args.config)?;
     let bad = |m: String| RunError::Io {

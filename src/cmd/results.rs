@@ -1,4 +1,4 @@
-//! Binary-only: `shaftcal results ...` from its flags (`cli::ResultsArgs`) to the library
+//! `shaftcal results ...`: from its flags (`args::ResultsArgs`) to the library
 //! (`shaftcal::results`) and the terminal.
 
 use std::path::PathBuf;
@@ -7,7 +7,8 @@ use std::time::Duration;
 
 use anyhow::Context as _;
 
-use shaftcal::cli::{ResultsArgs, ResultsCommand};
+use super::args::{ResultsArgs, ResultsCommand};
+use super::status;
 use shaftcal::config::BenchConfig;
 use shaftcal::config::results::ResultsConfig;
 use shaftcal::results::query::{ListFilter, Scope};
@@ -75,7 +76,7 @@ pub async fn run(args: ResultsArgs) -> anyhow::Result<ExitCode> {
                 out!("{}", render::unit_history(&h))?;
             }
             if h.runs.is_empty() {
-                ExitCode::from(1)
+                status::not_met()
             } else {
                 ExitCode::SUCCESS
             }
@@ -120,7 +121,7 @@ pub async fn run(args: ResultsArgs) -> anyhow::Result<ExitCode> {
                 out!("{}", render::bench(&h))?;
             }
             if h.iter().any(|i| !i.warnings.is_empty()) {
-                ExitCode::from(1)
+                status::not_met()
             } else {
                 ExitCode::SUCCESS
             }
@@ -145,7 +146,7 @@ pub async fn run(args: ResultsArgs) -> anyhow::Result<ExitCode> {
             if t.is_ok() {
                 ExitCode::SUCCESS
             } else {
-                ExitCode::from(1)
+                status::not_met()
             }
         }
         ResultsCommand::Sync => {
@@ -157,7 +158,7 @@ pub async fn run(args: ResultsArgs) -> anyhow::Result<ExitCode> {
             if t.is_ok() {
                 ExitCode::SUCCESS
             } else {
-                ExitCode::from(1)
+                status::not_met()
             }
         }
     };

@@ -1,5 +1,5 @@
-//! Command-line interface: flags as typed (clap derive). Validation into run configurations
-//! happens in the subcommand modules, so that parsing stays testable with `try_parse_from`.
+//! The command line: flags as typed (clap derive). Validation into run configurations happens
+//! in the library, so that parsing stays testable with `try_parse_from`.
 
 use std::path::PathBuf;
 
@@ -42,7 +42,7 @@ pub enum Command {
         quiet: bool,
         /// Serve the run live to Foxglove (WebSocket) on ADDR [default: 127.0.0.1:8765]; put
         /// a bare `--live` after the configuration.
-        #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::record::live::DEFAULT_ADDR)]
+        #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = shaftcal::record::live::DEFAULT_ADDR)]
         live: Option<std::net::SocketAddr>,
     },
     /// The plan of a run before anything moves: set-ups, sightings, bench time per step,
@@ -187,31 +187,35 @@ pub enum SimCommand {
     /// Start the simulated bench of a configuration, print one JSON line naming every endpoint,
     /// and serve until SIGTERM or SIGINT (or until standard input closes, when it is the control
     /// channel). docs/simulator.md has the devices, the control commands and examples.
-    Serve {
-        /// The bench configuration (its `[sim]` table).
-        config: PathBuf,
-        /// Also serve each theodolite on TCP, HOST:PORT: port 0 picks free ports, any other is
-        /// the first of consecutive ports in the order of the theodolites' names.
-        #[arg(long, value_name = "HOST:PORT")]
-        tcp: Option<std::net::SocketAddr>,
-        /// Where the drives are: `slcan` (an emulated SLCAN adapter on a pseudo-terminal) or
-        /// `socketcan:IFACE` (e.g. socketcan:vcan0).
-        #[arg(long, value_name = "slcan|socketcan:IFACE", default_value = "slcan", value_parser = parse_sim_can)]
-        can: SimCan,
-        /// Take control commands on this Unix socket instead of standard input (which is then
-        /// not read at all).
-        #[arg(long, value_name = "PATH")]
-        control_socket: Option<PathBuf>,
-        /// Play this scenario (TOML timeline of control commands in simulated time).
-        #[arg(long, value_name = "FILE")]
-        scenario: Option<PathBuf>,
-        /// Record every control command and fault to this MCAP file.
-        #[arg(long, value_name = "FILE.mcap")]
-        record: Option<PathBuf>,
-        /// The simulation's seed (over the scenario's and the configuration's).
-        #[arg(long)]
-        seed: Option<u64>,
-    },
+    Serve(SimServeArgs),
+}
+
+/// Flags of `shaftcal sim serve`.
+#[derive(Debug, Args)]
+pub struct SimServeArgs {
+    /// The bench configuration (its `[sim]` table).
+    pub config: PathBuf,
+    /// Also serve each theodolite on TCP, HOST:PORT: port 0 picks free ports, any other is
+    /// the first of consecutive ports in the order of the theodolites' names.
+    #[arg(long, value_name = "HOST:PORT")]
+    pub tcp: Option<std::net::SocketAddr>,
+    /// Where the drives are: `slcan` (an emulated SLCAN adapter on a pseudo-terminal) or
+    /// `socketcan:IFACE` (e.g. socketcan:vcan0).
+    #[arg(long, value_name = "slcan|socketcan:IFACE", default_value = "slcan", value_parser = parse_sim_can)]
+    pub can: SimCan,
+    /// Take control commands on this Unix socket instead of standard input (which is then
+    /// not read at all).
+    #[arg(long, value_name = "PATH")]
+    pub control_socket: Option<PathBuf>,
+    /// Play this scenario (TOML timeline of control commands in simulated time).
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+    /// Record every control command and fault to this MCAP file.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
+    /// The simulation's seed (over the scenario's and the configuration's).
+    #[arg(long)]
+    pub seed: Option<u64>,
 }
 
 /// Where `sim serve` puts the simulated drives.
