@@ -147,6 +147,13 @@ enum ParseFailure {
     Panicked,
     /// A length-prefixed field declares more bytes than its record holds.
     LengthPastRecord,
+    /// A chunk declares more uncompressed bytes than its compressed bytes can hold.
+    UncompressedPastBound {
+        /// The declared uncompressed size.
+        declared: u64,
+        /// The most the compressed bytes can decompress to.
+        bound: u64,
+    },
 }
 
 impl std::fmt::Display for ParseFailure {
@@ -157,6 +164,10 @@ impl std::fmt::Display for ParseFailure {
             Self::LengthPastRecord => {
                 f.write_str("a length field declares more bytes than the record holds")
             }
+            Self::UncompressedPastBound { declared, bound } => write!(
+                f,
+                "it declares {declared} bytes uncompressed, more than its compressed bytes can hold ({bound} at most): its header is damaged"
+            ),
         }
     }
 }
@@ -764,6 +775,22 @@ pub(crate) fn scan(buf: &[u8], visitor: &mut impl Visitor) -> End {
     }
 }
 
+/// The most `compressed` bytes of a chunk's records can decompress to, by its compression; `None`
+/// for a compression the reader does not know (it refuses the chunk itself).
+///
+/// A zstd block holds at most 128 KiB of content and takes at least four bytes (an RLE block: a
+/// three-byte header and the repeated byte); frame headers and skippable frames add none. An LZ4
+/// frame's blocks grow by at most 255 bytes per input byte (a match length's extension bytes), or
+/// are stored as they are.
+fn max_uncompressed(compression: &str, compressed: u64) -> Option<u64> {
+    match compression {
+        "" => Some(compressed),
+        "zstd" => Some((compressed / 4 + 1).saturating_mul(128 << 10)),
+        "lz4" => Some(compressed.saturating_mul(256).saturating_add(64 << 10)),
+        _ => None,
+    }
+}
+
 /// Decodes a chunk completely and checks its CRC before handing out any of its records.
 ///
 /// The chunk record (`record`, opcode and length included) goes through the crate's sans-io
@@ -782,6 +809,17 @@ fn scan_chunk(offset: u64, record: &[u8], visitor: &mut impl Visitor) -> bool {
         // The reader parses the chunk's header too, the same way.
         if !header_fits {
             return Err(ParseFailure::LengthPastRecord);
+        }
+        // The reader allocates the declared uncompressed size before it decompresses: a damaged
+        // size must not cost hundreds of megabytes (a fuzzing find, tests/data/fuzz-regressions/).
+        if let Some(h) = &header
+            && let Some(bound) = max_uncompressed(&h.compression, h.compressed_size)
+            && h.uncompressed_size > bound
+        {
+            return Err(ParseFailure::UncompressedPastBound {
+                declared: h.uncompressed_size,
+                bound,
+            });
         }
         let options = LinearReaderOptions::default()
             .with_skip_start_magic(true)
@@ -843,6 +881,47 @@ fn scan_chunk(offset: u64, record: &[u8], visitor: &mut impl Visitor) -> bool {
 #[cfg(test)]
 mod length_tests {
     use super::*;
+
+    /// The most compressible content there is (zeros), in chunks of each compression the
+    /// writer has: every chunk's uncompressed size stays within what its compressed bytes can
+    /// hold by [`max_uncompressed`].
+    #[test]
+    fn the_uncompressed_bound_holds_for_the_most_compressible_content() {
+        for compression in [mcap::Compression::Zstd, mcap::Compression::Lz4] {
+            let mut out = std::io::Cursor::new(Vec::new());
+            let mut w = mcap::WriteOptions::new()
+                .compression(Some(compression))
+                .chunk_size(Some(16 << 20))
+                .create(&mut out)
+                .unwrap();
+            let channel = w.add_channel(0, "/zeros", "", &Default::default()).unwrap();
+            for k in 0..4u32 {
+                let header = mcap::records::MessageHeader {
+                    channel_id: channel,
+                    sequence: k,
+                    log_time: u64::from(k),
+                    publish_time: u64::from(k),
+                };
+                w.write_to_known_channel(&header, &vec![0u8; 3 << 20])
+                    .unwrap();
+            }
+            w.finish().unwrap();
+            drop(w);
+            let bytes = out.into_inner();
+            let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+            assert!(!summary.chunk_indexes.is_empty());
+            for c in &summary.chunk_indexes {
+                let bound = max_uncompressed(&c.compression, c.compressed_size).unwrap();
+                assert!(
+                    c.uncompressed_size <= bound,
+                    "{}: {} bytes from {} compressed, bound {bound}",
+                    c.compression,
+                    c.uncompressed_size,
+                    c.compressed_size
+                );
+            }
+        }
+    }
 
     fn string(s: &str) -> Vec<u8> {
         let mut v = (s.len() as u32).to_le_bytes().to_vec();
