@@ -8,8 +8,8 @@ use std::time::Duration;
 
 use nalgebra::Vector3;
 use shaftcal::geocom::{
-    Client, ClientOptions, Error, Face, InclineMode, LinkError, NoOperator, Operator,
-    OperatorError, Outcome, grc,
+    AttemptOutcome, Client, ClientOptions, Error, Face, InclineMode, LinkError, NoOperator,
+    Operator, OperatorError, grc,
 };
 use shaftcal::sim::bench::{ShaftId, ShaftState};
 use shaftcal::sim::geocom::{
@@ -62,7 +62,7 @@ impl Operator for SimOperator {
     }
 }
 
-fn outcomes(c: &mut Client<DuplexStream>) -> Vec<Outcome> {
+fn outcomes(c: &mut Client<DuplexStream>) -> Vec<AttemptOutcome> {
     c.take_exchanges()
         .0
         .into_iter()
@@ -222,7 +222,7 @@ async fn compensator_off_gives_a_warning_with_data() {
     let (log, _) = c.take_exchanges();
     assert_eq!(
         log.last().unwrap().outcome,
-        Outcome::Warning {
+        AttemptOutcome::Warning {
             code: grc::TMC_NO_FULL_CORRECTION
         }
     );
@@ -241,7 +241,10 @@ async fn no_reply_is_retried() {
     let t0 = Instant::now();
     c.angle_complete(InclineMode::Measure).await.unwrap();
     assert!(Instant::now() - t0 >= Duration::from_secs(5));
-    assert_eq!(outcomes(&mut c), vec![Outcome::Timeout, Outcome::Ok]);
+    assert_eq!(
+        outcomes(&mut c),
+        vec![AttemptOutcome::Timeout, AttemptOutcome::Ok]
+    );
 }
 
 #[tokio::test(start_paused = true)]
@@ -263,7 +266,7 @@ async fn garbage_split_and_partial_lines_are_absorbed() {
         let (mut c, _sim, _server) = with_fault(fault.clone()).await;
         let _ = c.take_exchanges();
         c.angle_complete(InclineMode::Measure).await.unwrap();
-        assert_eq!(outcomes(&mut c), vec![Outcome::Ok], "{fault:?}");
+        assert_eq!(outcomes(&mut c), vec![AttemptOutcome::Ok], "{fault:?}");
     }
 }
 
@@ -281,7 +284,11 @@ async fn late_and_concatenated_replies_are_caught_by_the_transaction_id() {
         c.angle_complete(InclineMode::Measure).await.unwrap();
         let (log, _) = c.take_exchanges();
         let outcomes: Vec<_> = log.iter().map(|e| e.outcome.clone()).collect();
-        assert_eq!(outcomes, vec![Outcome::Timeout, Outcome::Ok], "{fault:?}");
+        assert_eq!(
+            outcomes,
+            vec![AttemptOutcome::Timeout, AttemptOutcome::Ok],
+            "{fault:?}"
+        );
         if fault != Fault::WrongTrId {
             // The stale reply of attempt 1 arrived during attempt 2 and was discarded there.
             let stale = format!("%R1P,0,{}:", log[0].trid);
@@ -318,13 +325,13 @@ async fn corrupt_crc_and_incomplete_replies_are_retried() {
         let got = outcomes(&mut c);
         assert_eq!(got.len(), 2, "{fault:?}: {got:?}");
         let kind = match &got[0] {
-            Outcome::Framing { .. } => "framing",
-            Outcome::Decode { .. } => "decode",
-            Outcome::ComError { .. } => "com",
+            AttemptOutcome::Framing { .. } => "framing",
+            AttemptOutcome::Decode { .. } => "decode",
+            AttemptOutcome::ComError { .. } => "com",
             other => panic!("{fault:?}: {other:?}"),
         };
         assert_eq!(kind, first, "{fault:?}");
-        assert_eq!(got[1], Outcome::Ok);
+        assert_eq!(got[1], AttemptOutcome::Ok);
     }
 }
 
@@ -523,10 +530,10 @@ async fn an_unreadable_request_is_retried_at_once() {
     assert_eq!(
         outcomes(&mut c),
         vec![
-            Outcome::ComError {
+            AttemptOutcome::ComError {
                 code: grc::COM_CANT_DECODE_REQ
             },
-            Outcome::Ok
+            AttemptOutcome::Ok
         ]
     );
 }

@@ -13,7 +13,7 @@ use std::time::Duration;
 use geocom_support::{config, target};
 use shaftcal::config::{BenchConfig, ConfigError};
 use shaftcal::geocom::{
-    Client, ClientOptions, Error, Face, InclineMode, LinkError, NoOperator, Outcome, Port,
+    AttemptOutcome, Client, ClientOptions, Error, Face, InclineMode, LinkError, NoOperator, Port,
 };
 use shaftcal::sim::bench::ShaftState;
 use shaftcal::sim::geocom::tcp::{TcpServer, bind_tcp};
@@ -96,7 +96,10 @@ async fn a_disconnect_is_a_link_error_and_the_server_takes_a_new_connection() {
     );
     let last = c.exchanges().last().unwrap();
     assert!(
-        matches!(last.outcome, Outcome::Closed | Outcome::Io { .. }),
+        matches!(
+            last.outcome,
+            AttemptOutcome::Closed | AttemptOutcome::Io { .. }
+        ),
         "{last:?}"
     );
     assert_eq!(last.attempt, 1);

@@ -63,7 +63,7 @@ impl Default for ClientOptions {
 /// How one attempt ended, as recorded.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
-pub enum Outcome {
+pub enum AttemptOutcome {
     /// RC = 0.
     Ok,
     /// A warning with valid data.
@@ -124,7 +124,7 @@ pub struct Exchange {
     /// Receive time of `reply`, since the client was created.
     pub received_at: Option<Duration>,
     /// How the attempt ended.
-    pub outcome: Outcome,
+    pub outcome: AttemptOutcome,
 }
 
 /// A warning that came with valid data (docs/protocols/geocom.md §5.2).
@@ -395,7 +395,7 @@ impl<T: AsyncRead + AsyncWrite + Unpin> Client<T> {
                 discarded: Vec::new(),
                 sent_at: sent - self.epoch,
                 received_at: None,
-                outcome: Outcome::Timeout,
+                outcome: AttemptOutcome::Timeout,
             };
             let mut mismatch = None;
             let result = match self.framed.send(&RequestLine(line)).await {
@@ -667,28 +667,32 @@ fn optional<T>(r: Result<Response<T>, Error>) -> Result<Option<T>, Error> {
     }
 }
 
-fn outcome_of<O>(a: &Attempt<O>) -> Outcome {
+fn outcome_of<O>(a: &Attempt<O>) -> AttemptOutcome {
     match a {
         Attempt::Done(Ok(Response {
             warning: Some(w), ..
-        })) => Outcome::Warning { code: w.code },
-        Attempt::Done(Ok(_)) => Outcome::Ok,
-        Attempt::Done(Err(Error::Instrument(e))) => Outcome::InstrumentError { code: e.code },
-        Attempt::Done(Err(e)) => Outcome::Framing {
+        })) => AttemptOutcome::Warning { code: w.code },
+        Attempt::Done(Ok(_)) => AttemptOutcome::Ok,
+        Attempt::Done(Err(Error::Instrument(e))) => {
+            AttemptOutcome::InstrumentError { code: e.code }
+        }
+        Attempt::Done(Err(e)) => AttemptOutcome::Framing {
             error: e.to_string(),
         },
         Attempt::Retry(e) | Attempt::Fatal(e) => match e {
-            LinkError::Timeout { .. } | LinkError::TransactionMismatch { .. } => Outcome::Timeout,
-            LinkError::Framing { error, .. } => Outcome::Framing {
+            LinkError::Timeout { .. } | LinkError::TransactionMismatch { .. } => {
+                AttemptOutcome::Timeout
+            }
+            LinkError::Framing { error, .. } => AttemptOutcome::Framing {
                 error: error.to_string(),
             },
-            LinkError::Decode { error, .. } => Outcome::Decode {
+            LinkError::Decode { error, .. } => AttemptOutcome::Decode {
                 error: error.to_string(),
             },
-            LinkError::MissingCrc { .. } => Outcome::MissingCrc,
-            LinkError::Com { code, .. } => Outcome::ComError { code: *code },
-            LinkError::Closed => Outcome::Closed,
-            LinkError::Io(e) => Outcome::Io {
+            LinkError::MissingCrc { .. } => AttemptOutcome::MissingCrc,
+            LinkError::Com { code, .. } => AttemptOutcome::ComError { code: *code },
+            LinkError::Closed => AttemptOutcome::Closed,
+            LinkError::Io(e) => AttemptOutcome::Io {
                 error: e.to_string(),
             },
             // Opening errors; no exchange ends in them.
@@ -697,7 +701,7 @@ fn outcome_of<O>(a: &Attempt<O>) -> Outcome {
             | LinkError::Refused { .. }
             | LinkError::Unreachable { .. }
             | LinkError::ConnectTimeout { .. }
-            | LinkError::Connect { .. }) => Outcome::Io {
+            | LinkError::Connect { .. }) => AttemptOutcome::Io {
                 error: e.to_string(),
             },
         },

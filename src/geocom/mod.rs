@@ -31,8 +31,8 @@ pub mod port;
 pub mod request;
 
 pub use client::{
-    Client, ClientOptions, Exchange, InstrumentInfo, NoOperator, Operator, Outcome, Response,
-    TwoFace, Warning, probe,
+    AttemptOutcome, Client, ClientOptions, Exchange, InstrumentInfo, NoOperator, Operator,
+    Response, TwoFace, Warning, probe,
 };
 pub use consts::{grc, rpc};
 pub use error::{AddressError, Error, InstrumentError, LinkError, OperatorError};

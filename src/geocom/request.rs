@@ -35,7 +35,17 @@ pub trait Request {
 }
 
 /// Telescope face (`TMC_FACE`: 0 = face I, 1 = face II).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
 pub enum Face {
     /// Face I (V < 180°).
     I,

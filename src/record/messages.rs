@@ -284,14 +284,8 @@ impl Payload for TheodoliteExchange {
     const TOPIC: &'static str = "/theodolite/exchange";
 }
 
-/// Telescope face.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, JsonSchema)]
-pub enum Face {
-    /// Face I (V < 180°).
-    I,
-    /// Face II.
-    II,
-}
+/// Telescope face: the driver's (one name for the concept; its schema is the log's).
+pub use crate::geocom::Face;
 
 /// An angle measurement of the theodolite.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]

@@ -201,7 +201,7 @@ pub(crate) fn exchange_record(
     instrument: &str,
     x: &crate::geocom::Exchange,
 ) -> record::messages::TheodoliteExchange {
-    use crate::geocom::Outcome as O;
+    use crate::geocom::AttemptOutcome as O;
     use record::messages::ExchangeOutcome as E;
     let (outcome, return_code, error) = match &x.outcome {
         O::Ok => (E::Ok, Some(0), None),
@@ -248,10 +248,7 @@ pub(crate) fn angle_record(
         instrument: instrument.to_string(),
         hz_deg: a.hz.to_degrees(),
         v_deg: a.v.to_degrees(),
-        face: match a.face {
-            crate::geocom::Face::I => record::messages::Face::I,
-            crate::geocom::Face::II => record::messages::Face::II,
-        },
+        face: a.face,
         accuracy_arcsec: Some(as_(a.angle_accuracy)),
         cross_incline_arcsec: Some(as_(a.cross_incline)),
         length_incline_arcsec: Some(as_(a.length_incline)),
