@@ -18,7 +18,7 @@
 
 use shaftcal::config::BenchConfig;
 use shaftcal::procedure::evaluate::Evaluation;
-use shaftcal::procedure::requirements::Outcome;
+use shaftcal::procedure::requirements::Verdict;
 use shaftcal::procedure::uncertainty::{ALPHA_3SIGMA, coverage_factor};
 use shaftcal::simbench::direct::run_direct;
 
@@ -61,14 +61,14 @@ fn offset_errors(e: &Evaluation, truth: [f64; 3]) -> [(f64, f64, f64); 3] {
 
 fn rejection(evals: &[Evaluation], what: &str) {
     let n = evals.len();
-    let not_pass = evals.iter().filter(|e| e.verdict != Outcome::Pass).count();
+    let not_pass = evals.iter().filter(|e| e.verdict != Verdict::Pass).count();
     println!(
         "{what}: verdict not PASS in {not_pass} of {n} runs ({:.2} %)",
         100.0 * not_pass as f64 / n as f64
     );
     let mut by_req = std::collections::BTreeMap::<String, usize>::new();
     for e in evals {
-        for r in e.requirements.iter().filter(|r| r.outcome != Outcome::Pass) {
+        for r in e.requirements.iter().filter(|r| r.outcome != Verdict::Pass) {
             *by_req
                 .entry(format!("{} {:?}", r.id, r.outcome))
                 .or_default() += 1;
@@ -197,10 +197,10 @@ fn main() {
         let out = runs(&base, seeds, |c| {
             c.sim.as_mut().expect("[sim]").truth.eps_theta_as = [0.0, over * limit];
         });
-        let accepted = out.iter().filter(|e| e.verdict == Outcome::Pass).count();
+        let accepted = out.iter().filter(|e| e.verdict == Verdict::Pass).count();
         let indeterminate = out
             .iter()
-            .filter(|e| e.verdict == Outcome::Indeterminate)
+            .filter(|e| e.verdict == Verdict::Indeterminate)
             .count();
         println!("verdict INDETERMINATE (not accepted) in {indeterminate} of {seeds} runs");
         let tilt_pass = out
@@ -208,7 +208,7 @@ fn main() {
             .filter(|e| {
                 e.requirements
                     .iter()
-                    .any(|r| r.id == "pitch_shaft_tilt" && r.outcome == Outcome::Pass)
+                    .any(|r| r.id == "pitch_shaft_tilt" && r.outcome == Verdict::Pass)
             })
             .count();
         println!(

@@ -5,7 +5,7 @@
 use shaftcal::config::BenchConfig;
 use shaftcal::procedure::acquire::Acquisition;
 use shaftcal::procedure::evaluate::{Evaluation, evaluate};
-use shaftcal::procedure::requirements::Outcome;
+use shaftcal::procedure::requirements::Verdict;
 use shaftcal::simbench::direct::DirectSim;
 
 fn config(name: &str) -> BenchConfig {
@@ -37,7 +37,7 @@ fn default_unit_passes_and_recovers_the_truth() {
         println!("{:<28} {:?} {}", r.id, r.outcome, r.detail);
     }
     assert!(e.problems.is_empty(), "{:?}", e.problems);
-    assert_eq!(e.verdict, Outcome::Pass);
+    assert_eq!(e.verdict, Verdict::Pass);
     let t = &cfg.sim.as_ref().unwrap().truth;
     let check = |what: &str, est: [f64; 2], sigma: [f64; 2], truth: [f64; 2]| {
         for k in 0..2 {
@@ -118,11 +118,11 @@ fn reported_sigmas_match_the_scatter_over_seeds() {
 fn out_of_spec_unit_fails_on_the_pitch_shaft_tilt() {
     let cfg = config("out-of-spec.toml");
     let e = run(&cfg);
-    assert_eq!(e.verdict, Outcome::Fail);
+    assert_eq!(e.verdict, Verdict::Fail);
     let failed: Vec<&str> = e
         .requirements
         .iter()
-        .filter(|r| r.outcome == Outcome::Fail)
+        .filter(|r| r.outcome == Verdict::Fail)
         .map(|r| r.id.as_str())
         .collect();
     assert_eq!(failed, vec!["pitch_shaft_tilt"]);

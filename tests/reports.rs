@@ -13,7 +13,7 @@ use shaftcal::procedure::measure::{Measurement, Step};
 use shaftcal::procedure::report::{
     CompensationTable, LogFile, RunHeader, StepDuration, write_reports,
 };
-use shaftcal::procedure::requirements::Outcome;
+use shaftcal::procedure::requirements::Verdict;
 use shaftcal::record::messages::StopKind;
 use shaftcal::simbench::direct::DirectSim;
 
@@ -40,7 +40,7 @@ fn run(cfg: &BenchConfig, stop_after: Option<usize>) -> (Evaluation, Vec<Measure
     });
     let stopped = stop_after.map(|n| {
         ms.truncate(n);
-        Outcome::Error
+        Verdict::Error
     });
     (evaluate(cfg, &ms, stopped), ms)
 }
@@ -132,7 +132,7 @@ fn write(cfg: &BenchConfig, h: &RunHeader, e: &Evaluation, ms: &[Measurement]) -
 fn reports_of_a_failing_unit_escape_validate_and_read_back() {
     let cfg = config("out-of-spec.toml");
     let (e, ms) = run(&cfg, None);
-    assert_eq!(e.verdict, Outcome::Fail);
+    assert_eq!(e.verdict, Verdict::Fail);
     let h = header(HOSTILE, None);
     let w = write(&cfg, &h, &e, &ms);
 
@@ -146,7 +146,7 @@ fn reports_of_a_failing_unit_escape_validate_and_read_back() {
     let failed = e
         .requirements
         .iter()
-        .find(|r| r.outcome == Outcome::Fail)
+        .find(|r| r.outcome == Verdict::Fail)
         .unwrap();
     assert!(
         w.html
@@ -212,7 +212,7 @@ fn junit_of_a_failing_unit_validates_against_the_xsd() {
 /// The default unit's run stopped 20 positions into step 8a's sweep.
 fn stopped_in_step_8a(cfg: &BenchConfig) -> (Evaluation, Vec<Measurement>) {
     let (full, ms_all) = run(cfg, None);
-    assert_eq!(full.verdict, Outcome::Pass);
+    assert_eq!(full.verdict, Verdict::Pass);
     let cut = ms_all
         .iter()
         .position(|m| m.step == Step::PitchShaft)
@@ -225,7 +225,7 @@ fn stopped_in_step_8a(cfg: &BenchConfig) -> (Evaluation, Vec<Measurement>) {
 fn a_stopped_run_marks_its_incomplete_sweep() {
     let cfg = config("default.toml");
     let (e, ms) = stopped_in_step_8a(&cfg);
-    assert_eq!(e.verdict, Outcome::Error);
+    assert_eq!(e.verdict, Verdict::Error);
     let fits_8a = e.pitch_shaft.as_ref().expect("the partial sweep is fitted");
     assert_eq!(fits_8a.angles_deg.len(), 20);
     let pitch = e
@@ -233,7 +233,7 @@ fn a_stopped_run_marks_its_incomplete_sweep() {
         .iter()
         .find(|r| r.id == "pitch_shaft_tilt")
         .unwrap();
-    assert_ne!(pitch.outcome, Outcome::Pass, "{}", pitch.detail);
+    assert_ne!(pitch.outcome, Verdict::Pass, "{}", pitch.detail);
     assert!(
         pitch.detail.contains("incomplete sweep"),
         "{}",

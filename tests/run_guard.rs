@@ -225,7 +225,7 @@ async fn a_panic_in_a_step_is_caught_and_the_teardown_after_it_runs() {
     assert_eq!(stop.kind(), StopKind::InternalError);
     assert_eq!(
         stop.outcome(),
-        shaftcal::procedure::requirements::Outcome::Error
+        shaftcal::procedure::requirements::Verdict::Error
     );
     let rep = r.guard.teardown().await;
     assert!(rep.parked && rep.problems.is_empty(), "{rep:?}");

@@ -8,7 +8,7 @@
 
 use shaftcal::config::BenchConfig;
 use shaftcal::procedure::evaluate::Evaluation;
-use shaftcal::procedure::requirements::Outcome;
+use shaftcal::procedure::requirements::Verdict;
 use shaftcal::procedure::uncertainty::{ALPHA_3SIGMA, Source, coverage_factor};
 use shaftcal::simbench::direct::run_direct;
 
@@ -39,13 +39,13 @@ fn unit_within_specification_passes_and_offsets_are_covered() {
     let rejected: Vec<(u64, Vec<String>)> = evals
         .iter()
         .enumerate()
-        .filter(|(_, e)| e.verdict != Outcome::Pass)
+        .filter(|(_, e)| e.verdict != Verdict::Pass)
         .map(|(k, e)| {
             (
                 k as u64,
                 e.requirements
                     .iter()
-                    .filter(|r| r.outcome != Outcome::Pass)
+                    .filter(|r| r.outcome != Verdict::Pass)
                     .map(|r| format!("{} {}: {}", r.id, r.outcome.as_str(), r.detail))
                     .collect(),
             )
@@ -109,7 +109,7 @@ fn one_set_takes_sigma_from_the_configured_reading_noise() {
         assert!(a.sigma_as.iter().all(|s| *s > 0.0) && a.source == Source::ConfiguredReadingNoise);
         let tie = e.ins_shaft.as_ref().unwrap().tie.unwrap();
         assert!(tie.sigma_as.iter().all(|s| *s > 0.0));
-        if e.verdict != Outcome::Pass {
+        if e.verdict != Verdict::Pass {
             not_pass += 1;
         }
     }
@@ -130,13 +130,13 @@ fn unit_ten_percent_over_a_limit_is_not_accepted() {
         c.sim.as_mut().unwrap().truth.eps_theta_as = [0.0, 1.1 * limit];
     });
     for e in &evals {
-        assert_ne!(e.verdict, Outcome::Pass);
+        assert_ne!(e.verdict, Verdict::Pass);
         let r = e
             .requirements
             .iter()
             .find(|r| r.id == "pitch_shaft_tilt")
             .unwrap();
-        assert_eq!(r.outcome, Outcome::Fail, "{}", r.detail);
+        assert_eq!(r.outcome, Verdict::Fail, "{}", r.detail);
         assert!(r.p_false_reject.unwrap() < 1e-6, "{r:?}");
         assert!(e.risk.p_false_reject < 1e-6);
     }

@@ -10,7 +10,7 @@ use shaftcal::config::BenchConfig;
 use shaftcal::procedure::evaluate::evaluate;
 use shaftcal::procedure::measure::Measurement;
 use shaftcal::procedure::report::{RunHeader, write_reports};
-use shaftcal::procedure::requirements::Outcome;
+use shaftcal::procedure::requirements::Verdict;
 use shaftcal::record::messages::{Estimate, Payload, StopKind};
 use shaftcal::run::MeasurementRecord;
 
@@ -70,17 +70,17 @@ pub fn run(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
     let stopped = result
         .and_then(|m| m.values.get("outcome"))
         .and_then(|o| match o.as_str() {
-            "ERROR" | "Error" => Some(Outcome::Error),
-            "ABORTED" | "Aborted" => Some(Outcome::Aborted),
+            "ERROR" | "Error" => Some(Verdict::Error),
+            "ABORTED" | "Aborted" => Some(Verdict::Aborted),
             _ => None,
         })
         .filter(|_| result.and_then(|m| m.values.get("reason")).is_some())
-        .or(interrupted.then_some(Outcome::Error));
+        .or(interrupted.then_some(Verdict::Error));
     let stop_kind = match result {
         None => StopKind::Interrupted,
         Some(r) => match r.values.get("kind") {
             Some(k) => k.parse().unwrap_or(StopKind::Unclassified),
-            None if stopped == Some(Outcome::Aborted) => StopKind::Aborted,
+            None if stopped == Some(Verdict::Aborted) => StopKind::Aborted,
             None if stopped.is_some() => StopKind::Unclassified,
             None => StopKind::Completed,
         },

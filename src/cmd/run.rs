@@ -3,7 +3,7 @@
 
 use std::process::ExitCode;
 
-use shaftcal::procedure::requirements::Outcome;
+use shaftcal::procedure::requirements::Verdict;
 use shaftcal::run::progress::say;
 
 use super::status;
@@ -42,7 +42,7 @@ pub async fn run(
         Err(e) => {
             say(format_args!("error: {e}"));
             say("VERDICT: ERROR (nothing was measured)");
-            return Ok(status::verdict(Outcome::Error));
+            return Ok(status::verdict(Verdict::Error));
         }
     };
     // The verdict is the exit code whether or not anyone still reads standard output (a closed

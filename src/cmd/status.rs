@@ -10,17 +10,17 @@
 
 use std::process::ExitCode;
 
-use shaftcal::procedure::requirements::Outcome;
+use shaftcal::procedure::requirements::Verdict;
 use shaftcal::record::RecoverReport;
 
 /// The status of a verdict (a run's, a sweep's, an analysis's).
-pub fn verdict(v: Outcome) -> ExitCode {
+pub fn verdict(v: Verdict) -> ExitCode {
     ExitCode::from(match v {
-        Outcome::Pass => 0,
-        Outcome::Fail => 1,
-        Outcome::Error => 2,
-        Outcome::Aborted => 3,
-        Outcome::Indeterminate => 4,
+        Verdict::Pass => 0,
+        Verdict::Fail => 1,
+        Verdict::Error => 2,
+        Verdict::Aborted => 3,
+        Verdict::Indeterminate => 4,
     })
 }
 
@@ -31,7 +31,7 @@ pub fn not_met() -> ExitCode {
 
 /// The command could not do its work (2): the status of ERROR.
 pub fn error() -> ExitCode {
-    verdict(Outcome::Error)
+    verdict(Verdict::Error)
 }
 
 /// As `mcap recover` does: 0 nothing lost, 3 something lost, 1 nothing recovered.
@@ -52,11 +52,11 @@ mod tests {
     #[test]
     fn verdicts_have_distinct_documented_statuses() {
         let all = [
-            Outcome::Pass,
-            Outcome::Fail,
-            Outcome::Error,
-            Outcome::Aborted,
-            Outcome::Indeterminate,
+            Verdict::Pass,
+            Verdict::Fail,
+            Verdict::Error,
+            Verdict::Aborted,
+            Verdict::Indeterminate,
         ];
         for (k, v) in all.into_iter().enumerate() {
             assert_eq!(verdict(v), ExitCode::from(k as u8), "{v:?}");

@@ -9,11 +9,11 @@ use super::bench::{Bench, BenchError, InsAlignment, StationId, Target};
 use super::evaluate::evaluate;
 use super::measure::{Measurement, Role, Step};
 use super::reduce;
-use super::requirements::Outcome;
+use super::requirements::Verdict;
 use crate::config::BenchConfig;
 
 /// The outcomes of the two alignment requirements (heading, level) on the measurements so far.
-fn alignment_outcomes(cfg: &BenchConfig, ms: &[Measurement]) -> Vec<Outcome> {
+fn alignment_outcomes(cfg: &BenchConfig, ms: &[Measurement]) -> Vec<Verdict> {
     evaluate(cfg, ms, None)
         .requirements
         .iter()
@@ -217,7 +217,7 @@ impl<'a, B: Bench> Acquisition<'a, B> {
             // limit but within its guard band (INDETERMINATE) is adjusted again while attempts
             // remain, rather than left to end the run INDETERMINATE.
             let outcomes = alignment_outcomes(self.cfg, &self.measurements);
-            let within = outcomes.iter().all(|o| *o == Outcome::Pass);
+            let within = outcomes.iter().all(|o| *o == Verdict::Pass);
             (self.on_progress)(
                 &Progress::Note(format!(
                     "alignment attempt {attempt}: heading {:+.1}\", pitch {:+.1}\", roll {:+.1}\" ({})",
@@ -226,7 +226,7 @@ impl<'a, B: Bench> Acquisition<'a, B> {
                     rad_to_as(roll),
                     if within {
                         "accepted"
-                    } else if outcomes.contains(&Outcome::Fail) {
+                    } else if outcomes.contains(&Verdict::Fail) {
                         "out of tolerance"
                     } else {
                         "within tolerance but not with its uncertainty"

@@ -6,7 +6,7 @@ use serde::Serialize;
 
 use super::acquire::{held_out_azimuths_deg, held_out_pitches_deg};
 use super::measure::{Measurement, Role, Step};
-use super::requirements::{Outcome, Requirement};
+use super::requirements::{Requirement, Verdict};
 use crate::config::BenchConfig;
 
 /// The positions of one sweep step, planned and measured.
@@ -124,7 +124,7 @@ pub fn sweeps_of(id: &str, cfg: &BenchConfig) -> Vec<Step> {
 pub fn guard(
     cfg: &BenchConfig,
     ms: &[Measurement],
-    stopped: Option<Outcome>,
+    stopped: Option<Verdict>,
     requirements: &mut [Requirement],
 ) {
     let cov = of_run(cfg, ms);
@@ -138,8 +138,8 @@ pub fn guard(
         if short.is_empty() {
             continue;
         }
-        if r.outcome == Outcome::Pass {
-            r.outcome = stopped.unwrap_or(Outcome::Error);
+        if r.outcome == Verdict::Pass {
+            r.outcome = stopped.unwrap_or(Verdict::Error);
         }
         r.detail = format!(
             "{}; computed from an incomplete sweep ({}), so it cannot pass",
@@ -208,8 +208,8 @@ pub(crate) mod tests {
                 "arcsec",
             ),
         ];
-        guard(&cfg, &ms, Some(Outcome::Aborted), &mut reqs);
-        assert_eq!(reqs[0].outcome, Outcome::Aborted);
+        guard(&cfg, &ms, Some(Verdict::Aborted), &mut reqs);
+        assert_eq!(reqs[0].outcome, Verdict::Aborted);
         assert!(
             reqs[0]
                 .detail
@@ -217,8 +217,8 @@ pub(crate) mod tests {
             "{}",
             reqs[0].detail
         );
-        assert_eq!(reqs[1].outcome, Outcome::Pass, "not a sweep requirement");
+        assert_eq!(reqs[1].outcome, Verdict::Pass, "not a sweep requirement");
         guard(&cfg, &ms, None, &mut reqs[..1]);
-        assert_ne!(reqs[0].outcome, Outcome::Pass);
+        assert_ne!(reqs[0].outcome, Verdict::Pass);
     }
 }

@@ -13,7 +13,7 @@ use super::measure::{Measurement, Measurements, Role, Step};
 pub use super::predict::Prediction;
 use super::predict::{Group, Residuals};
 use super::reduce::{self, Offsets, Reduced};
-use super::requirements::{Comparison, Outcome, Requirement, RunRisk, Spec, run_risk, verdict};
+use super::requirements::{Comparison, Requirement, RunRisk, Spec, Verdict, run_risk, verdict};
 use super::uncertainty::{self, Dof, Quantity, SetNoise, Source};
 use crate::config::BenchConfig;
 use crate::config::decision::configured_noise;
@@ -128,7 +128,7 @@ pub struct Evaluation {
     /// The requirements.
     pub requirements: Vec<Requirement>,
     /// The verdict.
-    pub verdict: Outcome,
+    pub verdict: Verdict,
     /// The risks of the verdict (false acceptance and false rejection).
     pub risk: RunRisk,
     /// The outlier rule used (robust sigmas).
@@ -350,7 +350,7 @@ fn tie(
 
 /// Evaluate the measurements of a run. `stopped` is the outcome of a run that ended early
 /// (error or abort); the requirements it did not reach are marked so.
-pub fn evaluate(cfg: &BenchConfig, ms: &[Measurement], stopped: Option<Outcome>) -> Evaluation {
+pub fn evaluate(cfg: &BenchConfig, ms: &[Measurement], stopped: Option<Verdict>) -> Evaluation {
     let mut problems = Vec::new();
     let sigma_xy = cfg.fixtures.c1_squareness_as;
 
@@ -646,7 +646,7 @@ fn quadratic_form(d: &[f64], cov: &[Vec<f64>]) -> f64 {
 #[allow(clippy::too_many_arguments)]
 fn requirements(
     cfg: &BenchConfig,
-    stopped: Option<Outcome>,
+    stopped: Option<Verdict>,
     alignment: &[AlignmentAttempt],
     offsets: Option<&OffsetsOut>,
     repeat: Option<&OffsetsOut>,
@@ -658,9 +658,9 @@ fn requirements(
     let lim = &cfg.limits;
     let dec = &lim.decision;
     let alpha = dec.consistency_alpha / consistency_checks(cfg) as f64;
-    let missing = stopped.unwrap_or(Outcome::Error);
+    let missing = stopped.unwrap_or(Verdict::Error);
     let why = match stopped {
-        Some(Outcome::Aborted) => "not measured: the run was aborted",
+        Some(Verdict::Aborted) => "not measured: the run was aborted",
         Some(_) => "not measured: the run stopped on an error",
         None => "not measured: the estimate could not be computed (see problems)",
     };
@@ -951,7 +951,7 @@ mod tests {
         .unwrap();
         let reqs = requirements(
             &cfg,
-            Some(Outcome::Error),
+            Some(Verdict::Error),
             &[],
             None,
             None,

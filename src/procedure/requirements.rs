@@ -5,10 +5,11 @@ use serde::{Deserialize, Serialize};
 use super::uncertainty::{self, Dof, Quantity, Source};
 pub use crate::config::decision::DecisionRule;
 
-/// The outcome of one requirement or of the whole run.
+/// The verdict on one requirement or on the whole run (the log keeps it in its own, wider set of
+/// test outcomes: `record::messages::Outcome`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "UPPERCASE")]
-pub enum Outcome {
+pub enum Verdict {
     /// Within its limit.
     Pass,
     /// Measured, outside its limit.
@@ -22,15 +23,15 @@ pub enum Outcome {
     Indeterminate,
 }
 
-impl Outcome {
+impl Verdict {
     /// The word printed and recorded.
     pub fn as_str(self) -> &'static str {
         match self {
-            Outcome::Pass => "PASS",
-            Outcome::Fail => "FAIL",
-            Outcome::Error => "ERROR",
-            Outcome::Aborted => "ABORTED",
-            Outcome::Indeterminate => "INDETERMINATE",
+            Verdict::Pass => "PASS",
+            Verdict::Fail => "FAIL",
+            Verdict::Error => "ERROR",
+            Verdict::Aborted => "ABORTED",
+            Verdict::Indeterminate => "INDETERMINATE",
         }
     }
 }
@@ -124,7 +125,7 @@ pub struct Requirement {
     /// and unit without fault fail it).
     pub false_alarm_rate: Option<f64>,
     /// The outcome.
-    pub outcome: Outcome,
+    pub outcome: Verdict,
     /// Why, in words (for a failure: what was found).
     pub detail: String,
 }
@@ -137,7 +138,7 @@ fn rel(c: Comparison) -> &'static str {
 }
 
 impl Requirement {
-    fn blank(spec: &Spec, kind: Kind, outcome: Outcome, detail: String) -> Self {
+    fn blank(spec: &Spec, kind: Kind, outcome: Verdict, detail: String) -> Self {
         Requirement {
             id: spec.id.into(),
             name: spec.name.into(),
@@ -171,7 +172,7 @@ impl Requirement {
             let mut r = Self::blank(
                 spec,
                 Kind::Measured,
-                Outcome::Error,
+                Verdict::Error,
                 format!(
                     "the measured value is not a number ({} ± {} {unit}): the estimate failed, \
                      see the problems and the log",
@@ -198,16 +199,16 @@ impl Requirement {
         };
         let (acc, rej) = (limit - band, limit + band);
         let outcome = if y <= acc {
-            Outcome::Pass
+            Verdict::Pass
         } else if y > rej {
-            Outcome::Fail
+            Verdict::Fail
         } else {
-            Outcome::Indeterminate
+            Verdict::Indeterminate
         };
         let p_c = p_conforming(q, spec.comparison, limit);
         let (pfa, pfr) = match outcome {
-            Outcome::Pass => (Some(1.0 - p_c), Some(0.0)),
-            Outcome::Fail => (Some(0.0), Some(p_c)),
+            Verdict::Pass => (Some(1.0 - p_c), Some(0.0)),
+            Verdict::Fail => (Some(0.0), Some(p_c)),
             _ => (None, None),
         };
         let dof = q
@@ -258,7 +259,7 @@ impl Requirement {
             let mut r = Self::blank(
                 &spec,
                 Kind::Consistency,
-                Outcome::Error,
+                Verdict::Error,
                 format!("the check's statistic is not a number ({what}): see the problems"),
             );
             r.false_alarm_rate = Some(alpha);
@@ -266,9 +267,9 @@ impl Requirement {
         }
         let z = uncertainty::z_equivalent(p);
         let outcome = if p >= alpha {
-            Outcome::Pass
+            Verdict::Pass
         } else {
-            Outcome::Fail
+            Verdict::Fail
         };
         let mut r = Self::blank(
             &spec,
@@ -318,7 +319,7 @@ impl Requirement {
     }
 
     /// A requirement that was not measured.
-    pub fn not_measured(spec: &Spec, outcome: Outcome, why: &str) -> Self {
+    pub fn not_measured(spec: &Spec, outcome: Verdict, why: &str) -> Self {
         Self::blank(spec, Kind::Measured, outcome, why.into())
     }
 }
@@ -366,13 +367,13 @@ pub struct RunRisk {
 pub fn run_risk(requirements: &[Requirement]) -> RunRisk {
     let accepted: f64 = requirements
         .iter()
-        .filter(|r| r.outcome == Outcome::Pass)
+        .filter(|r| r.outcome == Verdict::Pass)
         .filter_map(|r| r.p_false_accept)
         .map(|p| 1.0 - p)
         .product();
     let rejected: Vec<f64> = requirements
         .iter()
-        .filter(|r| r.outcome == Outcome::Fail && r.kind == Kind::Measured)
+        .filter(|r| r.outcome == Verdict::Fail && r.kind == Kind::Measured)
         .filter_map(|r| r.p_false_reject)
         .collect();
     let alarm: f64 = requirements
@@ -393,19 +394,19 @@ pub fn run_risk(requirements: &[Requirement]) -> RunRisk {
 
 /// The verdict: ABORTED or ERROR if the run stopped; else FAIL if any requirement failed, ERROR if
 /// any could not be evaluated, INDETERMINATE if any lies in its guard band, else PASS.
-pub fn verdict(requirements: &[Requirement], stopped: Option<Outcome>) -> Outcome {
+pub fn verdict(requirements: &[Requirement], stopped: Option<Verdict>) -> Verdict {
     if let Some(o) = stopped {
         return o;
     }
-    let any = |o: Outcome| requirements.iter().any(|r| r.outcome == o);
-    if any(Outcome::Fail) {
-        Outcome::Fail
-    } else if requirements.is_empty() || any(Outcome::Error) || any(Outcome::Aborted) {
-        Outcome::Error
-    } else if any(Outcome::Indeterminate) {
-        Outcome::Indeterminate
+    let any = |o: Verdict| requirements.iter().any(|r| r.outcome == o);
+    if any(Verdict::Fail) {
+        Verdict::Fail
+    } else if requirements.is_empty() || any(Verdict::Error) || any(Verdict::Aborted) {
+        Verdict::Error
+    } else if any(Verdict::Indeterminate) {
+        Verdict::Indeterminate
     } else {
-        Outcome::Pass
+        Verdict::Pass
     }
 }
 
@@ -445,16 +446,16 @@ mod tests {
             s,
             2.0,
         );
-        assert_eq!(ok.outcome, Outcome::Pass);
-        assert_eq!(bad.outcome, Outcome::Fail);
-        assert_eq!(nan.outcome, Outcome::Error);
-        assert_eq!(inf.outcome, Outcome::Error);
+        assert_eq!(ok.outcome, Verdict::Pass);
+        assert_eq!(bad.outcome, Verdict::Fail);
+        assert_eq!(nan.outcome, Verdict::Error);
+        assert_eq!(inf.outcome, Verdict::Error);
         assert!(nan.detail.contains("not a number"), "{}", nan.detail);
-        assert_eq!(verdict(std::slice::from_ref(&ok), None), Outcome::Pass);
-        assert_eq!(verdict(&[ok.clone(), bad], None), Outcome::Fail);
-        assert_eq!(verdict(&[ok.clone(), nan], None), Outcome::Error);
-        assert_eq!(verdict(&[ok], Some(Outcome::Aborted)), Outcome::Aborted);
-        assert_eq!(verdict(&[], None), Outcome::Error);
+        assert_eq!(verdict(std::slice::from_ref(&ok), None), Verdict::Pass);
+        assert_eq!(verdict(&[ok.clone(), bad], None), Verdict::Fail);
+        assert_eq!(verdict(&[ok.clone(), nan], None), Verdict::Error);
+        assert_eq!(verdict(&[ok], Some(Verdict::Aborted)), Verdict::Aborted);
+        assert_eq!(verdict(&[], None), Verdict::Error);
     }
 
     #[test]
@@ -463,17 +464,17 @@ mod tests {
         let sp = spec("t", Comparison::AtMost);
         // Limit 3, u 0.1, k 2: accept ≤ 2.8, reject > 3.2.
         let at = |v: f64| Requirement::decide(&sp, q(v, 0.1), g, 2.0);
-        assert_eq!(at(2.79).outcome, Outcome::Pass);
-        assert_eq!(at(2.9).outcome, Outcome::Indeterminate);
-        assert_eq!(at(3.1).outcome, Outcome::Indeterminate);
-        assert_eq!(at(3.21).outcome, Outcome::Fail);
-        assert_eq!(verdict(&[at(2.0), at(3.0)], None), Outcome::Indeterminate);
+        assert_eq!(at(2.79).outcome, Verdict::Pass);
+        assert_eq!(at(2.9).outcome, Verdict::Indeterminate);
+        assert_eq!(at(3.1).outcome, Verdict::Indeterminate);
+        assert_eq!(at(3.21).outcome, Verdict::Fail);
+        assert_eq!(verdict(&[at(2.0), at(3.0)], None), Verdict::Indeterminate);
         // 2.5 u inside the limit, the risk of false acceptance is Φ(−2.5) ≈ 0.62 %.
         let r = at(2.75);
         assert!((r.p_false_accept.unwrap() - 0.00621).abs() < 1e-4, "{r:?}");
         assert_eq!(r.p_false_reject, Some(0.0));
         let f = at(3.2);
-        assert_eq!(f.outcome, Outcome::Indeterminate);
+        assert_eq!(f.outcome, Verdict::Indeterminate);
         let f = at(3.3);
         assert!((f.p_false_reject.unwrap() - 0.00135).abs() < 1e-4, "{f:?}");
         // Few degrees of freedom widen the band (Student t).
@@ -483,7 +484,7 @@ mod tests {
             g,
             2.0,
         );
-        assert_eq!(wide.outcome, Outcome::Indeterminate);
+        assert_eq!(wide.outcome, Verdict::Indeterminate);
         let risk = run_risk(&[at(2.75), at(3.3)]);
         assert!((risk.p_false_accept - 0.00621).abs() < 1e-4);
         assert!((risk.p_false_reject - 0.00135).abs() < 1e-4);
@@ -495,9 +496,9 @@ mod tests {
         let ok = Requirement::consistency(&sp, 0.5, 0.001, "T²");
         let bad = Requirement::consistency(&sp, 1e-5, 0.001, "T²");
         let nan = Requirement::consistency(&sp, f64::NAN, 0.001, "T²");
-        assert_eq!(ok.outcome, Outcome::Pass);
-        assert_eq!(bad.outcome, Outcome::Fail);
-        assert_eq!(nan.outcome, Outcome::Error);
+        assert_eq!(ok.outcome, Verdict::Pass);
+        assert_eq!(bad.outcome, Verdict::Fail);
+        assert_eq!(nan.outcome, Verdict::Error);
         assert!((ok.limit - 3.291).abs() < 1e-3, "{}", ok.limit);
         assert_eq!(ok.false_alarm_rate, Some(0.001));
     }

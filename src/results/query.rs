@@ -9,7 +9,7 @@ use super::record::{comparison_of, outcome_of};
 use super::spc::SpecLimit;
 use super::store::unix_seconds;
 use super::{ResultsDb, ResultsError};
-use crate::procedure::requirements::Outcome;
+use crate::procedure::requirements::Verdict;
 
 /// Rows per table.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -32,7 +32,7 @@ pub struct ListFilter {
     /// Unit serial.
     pub serial: Option<String>,
     /// Verdict.
-    pub verdict: Option<Outcome>,
+    pub verdict: Option<Verdict>,
     /// Started at or after, Unix seconds.
     pub since_unix: Option<i64>,
     /// Station name.
@@ -344,7 +344,7 @@ impl ResultsDb {
         if scope == Scope::LatestPassPerUnit {
             let mut latest: BTreeMap<&str, usize> = BTreeMap::new();
             for (k, p) in points.iter().enumerate() {
-                if outcome_of(&p.verdict) == Some(Outcome::Pass) {
+                if outcome_of(&p.verdict) == Some(Verdict::Pass) {
                     latest.insert(&p.unit_serial, k);
                 }
             }
@@ -427,7 +427,7 @@ mod tests {
     fn filters_number_their_placeholders() {
         let f = ListFilter {
             serial: Some("U1".into()),
-            verdict: Some(Outcome::Fail),
+            verdict: Some(Verdict::Fail),
             since_unix: Some(5),
             station: Some("B2".into()),
         };

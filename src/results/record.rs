@@ -12,7 +12,7 @@ use sha2::{Digest, Sha256};
 use super::ResultsError;
 use super::instruments::{self, InstrumentErrors};
 use crate::procedure::measure::Measurement;
-use crate::procedure::requirements::{Comparison, Outcome, Requirement};
+use crate::procedure::requirements::{Comparison, Requirement, Verdict};
 
 /// The report file of a run folder.
 pub const REPORT_FILE: &str = "report.json";
@@ -88,7 +88,7 @@ pub struct RunRecord {
     /// End, UTC RFC 3339.
     pub finished_utc: String,
     /// Verdict.
-    pub verdict: Outcome,
+    pub verdict: Verdict,
     /// How it ended.
     pub stop_kind: StopKind,
     /// Why it stopped early.
@@ -111,7 +111,7 @@ pub struct RunRecord {
 #[derive(Deserialize)]
 struct ReportDoc {
     header: HeaderDoc,
-    verdict: Outcome,
+    verdict: Verdict,
     evaluation: EvaluationDoc,
     #[serde(default)]
     measurements: Vec<Measurement>,
@@ -418,7 +418,7 @@ impl RunRecord {
         let stop_kind = match (h.stop_kind.as_deref(), &h.stop_reason, doc.verdict) {
             (Some(k), _, _) => k.parse().unwrap_or(StopKind::Unclassified),
             (None, None, _) => StopKind::Completed,
-            (None, Some(_), Outcome::Aborted) => StopKind::Aborted,
+            (None, Some(_), Verdict::Aborted) => StopKind::Aborted,
             (None, Some(_), _) => StopKind::Unclassified,
         };
         let requirements = e
@@ -484,12 +484,12 @@ pub fn comparison_of(s: &str) -> Option<Comparison> {
 }
 
 /// The outcome of a stored word.
-pub fn outcome_of(s: &str) -> Option<Outcome> {
+pub fn outcome_of(s: &str) -> Option<Verdict> {
     [
-        Outcome::Pass,
-        Outcome::Fail,
-        Outcome::Error,
-        Outcome::Aborted,
+        Verdict::Pass,
+        Verdict::Fail,
+        Verdict::Error,
+        Verdict::Aborted,
     ]
     .into_iter()
     .find(|o| o.as_str().eq_ignore_ascii_case(s))
@@ -536,14 +536,14 @@ mod tests {
     #[test]
     fn outcome_and_comparison_words_round_trip() {
         for o in [
-            Outcome::Pass,
-            Outcome::Fail,
-            Outcome::Error,
-            Outcome::Aborted,
+            Verdict::Pass,
+            Verdict::Fail,
+            Verdict::Error,
+            Verdict::Aborted,
         ] {
             assert_eq!(outcome_of(o.as_str()), Some(o));
         }
-        assert_eq!(outcome_of("fail"), Some(Outcome::Fail));
+        assert_eq!(outcome_of("fail"), Some(Verdict::Fail));
         for c in [Comparison::AbsAtMost, Comparison::AtMost] {
             assert_eq!(comparison_of(comparison_str(c)), Some(c));
         }

@@ -38,7 +38,7 @@ use crate::procedure::bench::{BenchError, StopKind};
 use crate::procedure::evaluate::{Evaluation, evaluate};
 use crate::procedure::measure::Measurement;
 use crate::procedure::report::{LogFile, RunHeader, StepClock, host_name, write_reports};
-use crate::procedure::requirements::Outcome;
+use crate::procedure::requirements::Verdict;
 use crate::record::{Recorder, RecorderOptions};
 
 pub use self::record::MeasurementRecord;
@@ -67,7 +67,7 @@ pub struct RunSummary {
     /// The run folder.
     pub dir: PathBuf,
     /// The verdict.
-    pub verdict: Outcome,
+    pub verdict: Verdict,
     /// The evaluation.
     pub evaluation: Evaluation,
     /// How the run ended.
@@ -205,7 +205,7 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
         let msg = format!("teardown: {}", t.problems.join("; "));
         match stop_reason.as_mut() {
             None => {
-                stopped = Some(Outcome::Error);
+                stopped = Some(Verdict::Error);
                 stop_reason = Some(msg);
                 stop_kind = StopKind::TeardownFailed;
             }
@@ -260,12 +260,12 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
         steps_passed: evaluation
             .requirements
             .iter()
-            .filter(|r| r.outcome == Outcome::Pass)
+            .filter(|r| r.outcome == Verdict::Pass)
             .count() as u32,
         steps_failed: evaluation
             .requirements
             .iter()
-            .filter(|r| r.outcome == Outcome::Fail)
+            .filter(|r| r.outcome == Verdict::Fail)
             .count() as u32,
     };
     let mut verdict = evaluation.verdict;
@@ -280,7 +280,7 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
         }
         Err(e) => {
             // The log could not be finished: the run cannot be signed off.
-            verdict = Outcome::Error;
+            verdict = Verdict::Error;
             stop_kind = StopKind::LogFailed;
             stop_reason = Some(format!("the run log could not be finished: {e}"));
         }
@@ -322,10 +322,10 @@ impl Stop {
     }
 
     /// The outcome of a run stopped by this.
-    pub fn outcome(&self) -> Outcome {
+    pub fn outcome(&self) -> Verdict {
         match self {
-            Stop::Bench(BenchError::Aborted) => Outcome::Aborted,
-            _ => Outcome::Error,
+            Stop::Bench(BenchError::Aborted) => Verdict::Aborted,
+            _ => Verdict::Error,
         }
     }
 }

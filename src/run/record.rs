@@ -3,16 +3,16 @@
 
 use crate::procedure::evaluate::Evaluation;
 use crate::procedure::measure::Measurement;
-use crate::procedure::requirements::Outcome;
+use crate::procedure::requirements::Verdict;
 use crate::record::{self, Recorder};
 
-pub(crate) fn to_record_outcome(o: Outcome) -> record::messages::Outcome {
+pub(crate) fn to_record_outcome(o: Verdict) -> record::messages::Outcome {
     match o {
-        Outcome::Pass => record::messages::Outcome::Pass,
-        Outcome::Fail => record::messages::Outcome::Fail,
-        Outcome::Error => record::messages::Outcome::Error,
-        Outcome::Aborted => record::messages::Outcome::Aborted,
-        Outcome::Indeterminate => record::messages::Outcome::Indeterminate,
+        Verdict::Pass => record::messages::Outcome::Pass,
+        Verdict::Fail => record::messages::Outcome::Fail,
+        Verdict::Error => record::messages::Outcome::Error,
+        Verdict::Aborted => record::messages::Outcome::Aborted,
+        Verdict::Indeterminate => record::messages::Outcome::Indeterminate,
     }
 }
 

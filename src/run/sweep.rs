@@ -15,7 +15,7 @@ use super::{RunError, Stop, catch_panics, new_run_folder, write_run_metadata, wr
 use crate::config::BenchConfig;
 use crate::procedure::bench::{Bench, BenchError, StationId, StopKind, Target};
 use crate::procedure::measure::{Measurement, Role, Step};
-use crate::procedure::requirements::Outcome;
+use crate::procedure::requirements::Verdict;
 use crate::record::{self, Recorder, RecorderOptions};
 
 /// The target a station autocollimates on in an ad-hoc sweep.
@@ -37,7 +37,7 @@ fn station_target(s: StationId) -> Target {
 #[derive(Debug)]
 pub struct SweepSummary {
     /// Completed (PASS), ERROR or ABORTED.
-    pub outcome: Outcome,
+    pub outcome: Verdict,
     /// A printable summary.
     pub text: String,
 }
@@ -131,9 +131,9 @@ pub async fn ad_hoc_sweep(args: &SweepRequest) -> Result<SweepSummary, RunError>
     })?;
     let problems = teardown.as_ref().map_or(&[][..], |t| &t.problems[..]);
     let outcome = match &result {
-        Ok(()) if problems.is_empty() => Outcome::Pass,
+        Ok(()) if problems.is_empty() => Verdict::Pass,
         Err(s) => s.outcome(),
-        Ok(()) => Outcome::Error,
+        Ok(()) => Verdict::Error,
     };
     let mut reason = result.as_ref().err().map(ToString::to_string);
     let mut kind = result

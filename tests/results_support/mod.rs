@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use shaftcal::config::results::ResultsConfig;
-use shaftcal::procedure::requirements::Outcome;
+use shaftcal::procedure::requirements::Verdict;
 use shaftcal::results::query::{ListFilter, Scope};
 use shaftcal::results::record::RunRecord;
 use shaftcal::results::{ResultsDb, ResultsError, ResultsUrl, Stored, hook, import, outbox, spc};
@@ -54,10 +54,10 @@ pub fn variant(base: &RunRecord, station: &str, unit: u32, k: u32, pitch: f64) -
     for q in &mut r.requirements {
         if q.id == "pitch_shaft_tilt" {
             q.measured = Some(pitch);
-            q.outcome = if fail { Outcome::Fail } else { Outcome::Pass };
+            q.outcome = if fail { Verdict::Fail } else { Verdict::Pass };
         }
     }
-    r.verdict = if fail { Outcome::Fail } else { Outcome::Pass };
+    r.verdict = if fail { Verdict::Fail } else { Verdict::Pass };
     for e in &mut r.estimates {
         if e.name == "eps_theta.kappa" {
             e.value = pitch;
@@ -99,7 +99,7 @@ pub async fn store_and_idempotence(url: &ResultsUrl) {
     }
     assert_eq!(db.store(&moved).await.unwrap(), Stored::AlreadyStored);
     let mut other = rec.clone();
-    other.verdict = Outcome::Fail;
+    other.verdict = Verdict::Fail;
     match db.store(&other).await {
         Err(ResultsError::Conflict { run_id, .. }) => assert_eq!(run_id, rec.run_id),
         r => panic!("a different record under the same id was not refused: {r:?}"),
@@ -288,7 +288,7 @@ pub async fn factory_questions(url: &ResultsUrl) {
         .unwrap();
     let fails = db
         .list(&ListFilter {
-            verdict: Some(Outcome::Fail),
+            verdict: Some(Verdict::Fail),
             ..ListFilter::default()
         })
         .await

@@ -14,7 +14,7 @@ use crate::procedure::coverage::{self, SweepCoverage, step_number};
 use crate::procedure::estimate::Estimate2;
 use crate::procedure::evaluate::{Evaluation, OffsetsOut, ShaftResult};
 use crate::procedure::measure::{Measurement, Role, Step};
-use crate::procedure::requirements::{DecisionRule, Kind, Outcome, Requirement};
+use crate::procedure::requirements::{DecisionRule, Kind, Requirement, Verdict};
 use crate::procedure::uncertainty::{Dof, Source};
 
 const CSS: &str = r#"
@@ -173,31 +173,31 @@ fn summary(header: &RunHeader, e: &Evaluation) -> Markup {
     let failed: Vec<&Requirement> = e
         .requirements
         .iter()
-        .filter(|r| r.outcome == Outcome::Fail)
+        .filter(|r| r.outcome == Verdict::Fail)
         .collect();
     let unmet: Vec<&Requirement> = e
         .requirements
         .iter()
-        .filter(|r| matches!(r.outcome, Outcome::Error | Outcome::Aborted))
+        .filter(|r| matches!(r.outcome, Verdict::Error | Verdict::Aborted))
         .collect();
     let indeterminate: Vec<&Requirement> = e
         .requirements
         .iter()
-        .filter(|r| r.outcome == Outcome::Indeterminate)
+        .filter(|r| r.outcome == Verdict::Indeterminate)
         .collect();
     let passed = e
         .requirements
         .iter()
-        .filter(|r| r.outcome == Outcome::Pass)
+        .filter(|r| r.outcome == Verdict::Pass)
         .count();
     html! {
         section class={ "summary s-" (v) } id="summary" {
             @match e.verdict {
-                Outcome::Pass => p { b { "All " (e.requirements.len()) " requirements met." } }
-                Outcome::Fail => p { b { (failed.len()) " of " (e.requirements.len()) " requirements failed:" } }
-                Outcome::Error => p { b { "The run ended on an error; it cannot be signed off as calibrated." } }
-                Outcome::Aborted => p { b { "The run was aborted by the operator; it cannot be signed off as calibrated." } }
-                Outcome::Indeterminate => p { b { "A measured value lies within the guard band of its limit: neither accepted nor rejected." } }
+                Verdict::Pass => p { b { "All " (e.requirements.len()) " requirements met." } }
+                Verdict::Fail => p { b { (failed.len()) " of " (e.requirements.len()) " requirements failed:" } }
+                Verdict::Error => p { b { "The run ended on an error; it cannot be signed off as calibrated." } }
+                Verdict::Aborted => p { b { "The run was aborted by the operator; it cannot be signed off as calibrated." } }
+                Verdict::Indeterminate => p { b { "A measured value lies within the guard band of its limit: neither accepted nor rejected." } }
             }
             @if let Some(why) = &header.stop_reason {
                 p { "Why the run stopped (" code { (header.stop_kind.as_str()) } "): " (why) }
@@ -246,7 +246,7 @@ fn summary(header: &RunHeader, e: &Evaluation) -> Markup {
             @for p in &e.problems {
                 p { "Estimation problem: " (p) }
             }
-            @if e.verdict != Outcome::Pass && passed > 0 {
+            @if e.verdict != Verdict::Pass && passed > 0 {
                 p class="note" { (passed) " of " (e.requirements.len()) " requirements passed." }
             }
         }
@@ -361,9 +361,9 @@ fn decision_cell(r: &Requirement) -> Markup {
 /// The probability that the decision taken is wrong.
 fn risk_cell(r: &Requirement) -> Markup {
     match (r.outcome, r.p_false_accept, r.p_false_reject) {
-        (Outcome::Pass, Some(p), _) => html! { "false accept " (notation::probability(p)) },
-        (Outcome::Fail, _, Some(p)) => html! { "false reject " (notation::probability(p)) },
-        (Outcome::Indeterminate, ..) => html! { "not decided" },
+        (Verdict::Pass, Some(p), _) => html! { "false accept " (notation::probability(p)) },
+        (Verdict::Fail, _, Some(p)) => html! { "false reject " (notation::probability(p)) },
+        (Verdict::Indeterminate, ..) => html! { "not decided" },
         _ => html! { "—" },
     }
 }
@@ -375,7 +375,7 @@ fn risk(e: &Evaluation) -> Markup {
         p class="risk" id="risk" {
             "Risk of this verdict: probability that an accepted requirement is in truth beyond its limit "
             b { (notation::probability(r.p_false_accept)) }
-            @if e.verdict == Outcome::Fail && r.p_false_reject > 0.0 {
+            @if e.verdict == Verdict::Fail && r.p_false_reject > 0.0 {
                 "; that every rejected requirement is in truth within its limit " b { (notation::probability(r.p_false_reject)) }
             }
             "; false-alarm rate of the consistency checks together " (notation::probability(r.consistency_false_alarm)) "."

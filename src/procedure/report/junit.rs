@@ -23,7 +23,7 @@ use super::{RunHeader, StepDuration};
 use crate::procedure::coverage::step_number;
 use crate::procedure::evaluate::Evaluation;
 use crate::procedure::measure::Step;
-use crate::procedure::requirements::{Outcome, Requirement};
+use crate::procedure::requirements::{Requirement, Verdict};
 use crate::record::messages::StopKind;
 
 /// Characters XML 1.0 cannot carry, even escaped, replaced by U+FFFD.
@@ -119,17 +119,17 @@ fn secs(v: f64) -> String {
 fn verdict_of(r: &Requirement, stop: StopKind) -> Option<(&'static str, &'static str)> {
     let incomplete = r.detail.contains("incomplete sweep");
     match r.outcome {
-        Outcome::Pass => None,
-        Outcome::Fail => Some(("failure", "out_of_limit")),
-        Outcome::Error if incomplete => Some(("error", "incomplete_sweep")),
-        Outcome::Error if stop != StopKind::Completed => Some(("error", stop.as_str())),
-        Outcome::Error => Some(("error", "not_measured")),
-        Outcome::Aborted => Some(("error", "aborted")),
+        Verdict::Pass => None,
+        Verdict::Fail => Some(("failure", "out_of_limit")),
+        Verdict::Error if incomplete => Some(("error", "incomplete_sweep")),
+        Verdict::Error if stop != StopKind::Completed => Some(("error", stop.as_str())),
+        Verdict::Error => Some(("error", "not_measured")),
+        Verdict::Aborted => Some(("error", "aborted")),
         // A failure, not an error: the measurement worked and the unit is not accepted, which is
         // what CI servers (Jenkins, GitLab, GitHub reporters) show as a failed test and count in
         // `failures`; an `error` reads as a broken test harness and some tools retry or hide it.
         // The type tells it apart from a measured exceedance.
-        Outcome::Indeterminate => Some(("failure", "indeterminate")),
+        Verdict::Indeterminate => Some(("failure", "indeterminate")),
     }
 }
 
@@ -138,12 +138,12 @@ pub fn junit_xml(header: &RunHeader, e: &Evaluation) -> io::Result<String> {
     let failures = e
         .requirements
         .iter()
-        .filter(|r| matches!(r.outcome, Outcome::Fail | Outcome::Indeterminate))
+        .filter(|r| matches!(r.outcome, Verdict::Fail | Verdict::Indeterminate))
         .count();
     let errors = e
         .requirements
         .iter()
-        .filter(|r| matches!(r.outcome, Outcome::Error | Outcome::Aborted))
+        .filter(|r| matches!(r.outcome, Verdict::Error | Verdict::Aborted))
         .count();
     let tests = e.requirements.len().to_string();
     let (failures, errors) = (failures.to_string(), errors.to_string());
@@ -246,12 +246,12 @@ pub fn junit_xml(header: &RunHeader, e: &Evaluation) -> io::Result<String> {
                         Some((kind, ty)) => {
                             let decision = notation::decision(r);
                             let mut message = match notation::beyond(r) {
-                                Some(b) if r.outcome == Outcome::Fail => {
+                                Some(b) if r.outcome == Verdict::Fail => {
                                     format!("{}: {b}", notation::display_name(&r.name))
                                 }
                                 _ => format!("{}: {}", notation::display_name(&r.name), r.detail),
                             };
-                            if r.outcome == Outcome::Indeterminate {
+                            if r.outcome == Verdict::Indeterminate {
                                 message =
                                     format!("INDETERMINATE (within the guard band): {message}");
                             }

@@ -18,7 +18,7 @@ use serde::Serialize;
 use super::acquire::Progress;
 use super::evaluate::Evaluation;
 use super::measure::{Measurement, Step};
-use super::requirements::Outcome;
+use super::requirements::Verdict;
 use crate::config::BenchConfig;
 use crate::record::messages::StopKind;
 
@@ -217,7 +217,7 @@ pub struct Report<'a> {
     /// Header.
     pub header: &'a RunHeader,
     /// Verdict.
-    pub verdict: Outcome,
+    pub verdict: Verdict,
     /// The evaluation (estimates, uncertainties, requirements).
     pub evaluation: &'a Evaluation,
     /// Planned and measured positions of every sweep.
