@@ -32,10 +32,19 @@ fn inputs(target: &str) -> Vec<(String, Vec<u8>)> {
 /// Each input through `recover` (the `mcap_recover` fuzz target's property), allocating less
 /// than 64 MiB in all; the inputs are a few kilobytes. (One test in this binary: the count is
 /// the process's.)
+/// ... and without a panic anywhere, not even one that `recover` catches inside the mcap crate
+/// (the fuzz build aborts on it; a user would see its message).
 #[test]
 fn mcap_recover_inputs_stay_within_bounded_memory() {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    static PANICS: AtomicUsize = AtomicUsize::new(0);
+    std::panic::set_hook(Box::new(|info| {
+        PANICS.fetch_add(1, Ordering::SeqCst);
+        eprintln!("panic: {info}");
+    }));
     const BOUND: usize = 64 << 20;
     for (name, data) in inputs("mcap_recover") {
+        let panics = PANICS.load(Ordering::SeqCst);
         let region = Region::new(GLOBAL);
         if let Ok((out, report)) = shaftcal::record::recover_bytes(&data) {
             let mut n = 0u64;
@@ -51,6 +60,11 @@ fn mcap_recover_inputs_stay_within_bounded_memory() {
             allocated <= BOUND,
             "{name}: {allocated} bytes allocated for a {}-byte input",
             data.len()
+        );
+        assert_eq!(
+            PANICS.load(Ordering::SeqCst),
+            panics,
+            "{name}: a panic (above)"
         );
     }
 }

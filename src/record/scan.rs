@@ -147,6 +147,8 @@ enum ParseFailure {
     Panicked,
     /// A length-prefixed field declares more bytes than its record holds.
     LengthPastRecord,
+    /// A record inside an uncompressed chunk runs past the chunk's records.
+    RecordPastChunk,
     /// A chunk declares more uncompressed bytes than its compressed bytes can hold.
     UncompressedPastBound {
         /// The declared uncompressed size.
@@ -163,6 +165,9 @@ impl std::fmt::Display for ParseFailure {
             Self::Panicked => f.write_str("damaged beyond parsing"),
             Self::LengthPastRecord => {
                 f.write_str("a length field declares more bytes than the record holds")
+            }
+            Self::RecordPastChunk => {
+                f.write_str("a record inside it runs past the chunk's records: a length is damaged")
             }
             Self::UncompressedPastBound { declared, bound } => write!(
                 f,
@@ -791,6 +796,30 @@ fn max_uncompressed(compression: &str, compressed: u64) -> Option<u64> {
     }
 }
 
+/// Whether `records` (an uncompressed chunk's) is a sequence of whole records, opcode and
+/// length each, ending exactly at its end.
+fn records_tile(records: &[u8]) -> bool {
+    let mut pos = 0usize;
+    while pos < records.len() {
+        let Some(len) = records
+            .get(pos + 1..pos + RECORD_PREFIX)
+            .and_then(|b| b.try_into().ok())
+            .map(u64::from_le_bytes)
+            .and_then(|n| usize::try_from(n).ok())
+        else {
+            return false;
+        };
+        match pos
+            .checked_add(RECORD_PREFIX)
+            .and_then(|p| p.checked_add(len))
+        {
+            Some(end) if end <= records.len() => pos = end,
+            _ => return false,
+        }
+    }
+    true
+}
+
 /// Decodes a chunk completely and checks its CRC before handing out any of its records.
 ///
 /// The chunk record (`record`, opcode and length included) goes through the crate's sans-io
@@ -801,9 +830,14 @@ fn scan_chunk(offset: u64, record: &[u8], visitor: &mut impl Visitor) -> bool {
     let length = record.len() as u64;
     let parsed = parse(op::CHUNK, &record[RECORD_PREFIX..]);
     let header_fits = !matches!(parsed, Err(ParseFailure::LengthPastRecord));
-    let header = match parsed {
-        Ok(Record::Chunk { header, .. }) => Some(header),
-        Ok(_) | Err(_) => None,
+    let (header, tiled) = match parsed {
+        Ok(Record::Chunk { header, data }) => {
+            // Stored records must end where the records' bytes end: the reader subtracts each
+            // record's length from what remains and overflows on one that runs past it.
+            let tiled = !header.compression.is_empty() || records_tile(&data);
+            (Some(header), tiled)
+        }
+        Ok(_) | Err(_) => (None, true),
     };
     let records = guarded(|| {
         // The reader parses the chunk's header too, the same way.
@@ -820,6 +854,9 @@ fn scan_chunk(offset: u64, record: &[u8], visitor: &mut impl Visitor) -> bool {
                 declared: h.uncompressed_size,
                 bound,
             });
+        }
+        if !tiled {
+            return Err(ParseFailure::RecordPastChunk);
         }
         let options = LinearReaderOptions::default()
             .with_skip_start_magic(true)
@@ -881,6 +918,26 @@ fn scan_chunk(offset: u64, record: &[u8], visitor: &mut impl Visitor) -> bool {
 #[cfg(test)]
 mod length_tests {
     use super::*;
+
+    #[test]
+    fn stored_records_must_tile_the_chunk() {
+        let record = |opcode: u8, body: &[u8]| {
+            let mut v = vec![opcode];
+            v.extend((body.len() as u64).to_le_bytes());
+            v.extend(body);
+            v
+        };
+        let mut two = record(op::SCHEMA, b"abc");
+        two.extend(record(op::MESSAGE, &[0; 20]));
+        assert!(records_tile(&two));
+        assert!(records_tile(&[]));
+        // Cut short, a length past the end, a prefix without its length.
+        assert!(!records_tile(&two[..two.len() - 1]));
+        let mut long = two.clone();
+        long[1..9].copy_from_slice(&u64::MAX.to_le_bytes());
+        assert!(!records_tile(&long));
+        assert!(!records_tile(&two[..5]));
+    }
 
     /// The most compressible content there is (zeros), in chunks of each compression the
     /// writer has: every chunk's uncompressed size stays within what its compressed bytes can
