@@ -323,7 +323,18 @@ fn bad_flag_is_a_clear_message_not_a_panic() {
 /// quietly, not with a panic.
 #[test]
 fn a_closed_output_pipe_ends_the_command_quietly() {
-    let doc = reference("model-eval-examples.json");
+    // An answer far larger than a pipe holds (64 KiB): whenever the reader closes its end, a
+    // write of the answer meets it closed (EPIPE).
+    let examples: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(reference("model-eval-examples.json")).unwrap(),
+    )
+    .unwrap();
+    let cases: Vec<serde_json::Value> = (0..200)
+        .flat_map(|_| examples["cases"].as_array().unwrap().clone())
+        .collect();
+    let dir = tempfile::tempdir().unwrap();
+    let doc = dir.path().join("many.json");
+    std::fs::write(&doc, serde_json::json!({ "cases": cases }).to_string()).unwrap();
     let mut child = Command::new(env!("CARGO_BIN_EXE_shaftcal"))
         .args(["model", "eval", doc.to_str().unwrap()])
         .stdin(Stdio::null())
@@ -331,7 +342,6 @@ fn a_closed_output_pipe_ends_the_command_quietly() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn shaftcal");
-    // Closed before the answer is computed: its write meets a pipe without a reader (EPIPE).
     drop(child.stdout.take());
     let out = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
