@@ -267,6 +267,10 @@ fn theodolite_commands_show_on_the_wire_and_refused_ones_change_nothing() {
     );
     sim.refused(json!({"id": 9, "cmd": "fly"}), "unknown variant `fly`");
     sim.refused(
+        json!({"id": "9b", "cmd": "set_shafts", "star_pitch_deg": 10.0}),
+        "the simulated drives turn the shafts",
+    );
+    sim.refused(
         json!({"id": 10, "cmd": "status", "verbose": true}),
         "unknown field `verbose`",
     );
@@ -348,6 +352,39 @@ fn theodolite_commands_show_on_the_wire_and_refused_ones_change_nothing() {
         // T2 never saw any of it.
         let mut g2 = Geocom::connect(&sim.tcp("T2")).await;
         assert_eq!(g2.ask("%R1Q,5004,3:").await, "%R1P,0,3:0,\"TM30\"");
+    });
+    assert!(sim.terminate().success());
+}
+
+#[test]
+fn with_external_drives_the_theodolites_see_the_shafts_they_report() {
+    let mut sim = Sim::start(&["--can", "none"]);
+    assert_eq!(sim.endpoints()["can"], json!({"external": true}));
+    sim.refused(
+        json!({"id": 1, "cmd": "inject", "node": 3, "fault": {"kind": "heartbeat_loss"}}),
+        "the drives are external",
+    );
+    sim.refused(json!({"id": 2, "cmd": "clear", "node": 3}), "external");
+    let status = sim.ok(json!({"id": 3, "cmd": "status"}));
+    assert_eq!(status["drives"], json!({}), "{status}");
+    sim.ok(json!({"id": 4, "cmd": "clear"}));
+
+    let addr = sim.tcp("T1");
+    rt().block_on(async {
+        let mut g = Geocom::connect(&addr).await;
+        // T1 on the INS mirror P: turning the INS azimuth shaft turns the mirror under it.
+        sim.ok(json!({"id": 5, "cmd": "point", "theodolite": "T1", "station": "S1", "target": "p_plus_x"}));
+        let (hz0, _) = mean_angles(&mut g, 8).await;
+        let r = sim.ok(json!({"id": 6, "cmd": "set_shafts", "ins_azimuth_deg": 0.01}));
+        assert_eq!(r["ins_azimuth_deg"], 0.01, "{r}");
+        assert_eq!(r["star_pitch_deg"], 0.0, "the others unchanged: {r}");
+        let (hz1, _) = mean_angles(&mut g, 8).await;
+        // An autocollimation reading of a mirror turned by 36″ moves by 36″ (twice the angle
+        // on the return beam, halved by the instrument's autocollimation reading).
+        let moved = (hz1 - hz0).abs();
+        assert!((moved - 36.0).abs() < 3.0, "moved {moved}″");
+        let shafts = sim.ok(json!({"id": 7, "cmd": "shafts"}));
+        assert_eq!(shafts["ins_azimuth_deg"], 0.01);
     });
     assert!(sim.terminate().success());
 }

@@ -199,9 +199,10 @@ pub struct SimServeArgs {
     /// the first of consecutive ports in the order of the theodolites' names.
     #[arg(long, value_name = "HOST:PORT")]
     pub tcp: Option<std::net::SocketAddr>,
-    /// Where the drives are: `slcan` (an emulated SLCAN adapter on a pseudo-terminal) or
-    /// `socketcan:IFACE` (e.g. socketcan:vcan0).
-    #[arg(long, value_name = "slcan|socketcan:IFACE", default_value = "slcan", value_parser = parse_sim_can)]
+    /// Where the drives are: `slcan` (an emulated SLCAN adapter on a pseudo-terminal),
+    /// `socketcan:IFACE` (e.g. socketcan:vcan0), or `none` (no simulated drives: other drives
+    /// turn the shafts and report their angles with the control command `set_shafts`).
+    #[arg(long, value_name = "slcan|socketcan:IFACE|none", default_value = "slcan", value_parser = parse_sim_can)]
     pub can: SimCan,
     /// Take control commands on this Unix socket instead of standard input (which is then
     /// not read at all).
@@ -225,14 +226,17 @@ pub enum SimCan {
     Slcan,
     /// On a SocketCAN interface.
     SocketCan(String),
+    /// No simulated drives.
+    None,
 }
 
 fn parse_sim_can(s: &str) -> Result<SimCan, String> {
     match s.split_once(':') {
         None if s == "slcan" => Ok(SimCan::Slcan),
+        None if s == "none" => Ok(SimCan::None),
         Some(("socketcan", iface)) if !iface.is_empty() => Ok(SimCan::SocketCan(iface.to_string())),
         _ => Err(format!(
-            "{s:?}: write slcan or socketcan:IFACE (e.g. socketcan:vcan0)"
+            "{s:?}: write slcan, socketcan:IFACE (e.g. socketcan:vcan0) or none"
         )),
     }
 }

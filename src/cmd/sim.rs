@@ -3,6 +3,8 @@
 
 use std::process::ExitCode;
 
+use shaftcal::simbench::devices::DriveTransport;
+
 use super::args::{SimCan, SimServeArgs};
 
 /// Serve until interrupted.
@@ -23,9 +25,10 @@ pub fn serve(args: SimServeArgs) -> anyhow::Result<ExitCode> {
     let opts = shaftcal::simbench::serve::ServeOptions {
         devices: shaftcal::simbench::devices::DeviceOptions {
             tcp,
-            socketcan: match can {
-                SimCan::Slcan => None,
-                SimCan::SocketCan(i) => Some(i),
+            drives: match can {
+                SimCan::Slcan => DriveTransport::Slcan,
+                SimCan::SocketCan(i) => DriveTransport::SocketCan(i),
+                SimCan::None => DriveTransport::External,
             },
         },
         control_socket,

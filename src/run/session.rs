@@ -153,16 +153,20 @@ impl Session {
                         .as_ref()
                         .and_then(|i| d.theodolites.get(i))
                         .map(|t| PendingFault::Theodolite(t.theodolite.clone())),
-                    K::DriveFault => Some(PendingFault::Drive(
-                        d.can.control.clone(),
-                        node(&f.axis),
-                        shaftcal_sim::canopen::Fault::Stall,
-                    )),
-                    K::HeartbeatLoss => Some(PendingFault::Drive(
-                        d.can.control.clone(),
-                        node(&f.axis),
-                        shaftcal_sim::canopen::Fault::HeartbeatStop(true),
-                    )),
+                    K::DriveFault => d.can.as_ref().map(|c| {
+                        PendingFault::Drive(
+                            c.control.clone(),
+                            node(&f.axis),
+                            shaftcal_sim::canopen::Fault::Stall,
+                        )
+                    }),
+                    K::HeartbeatLoss => d.can.as_ref().map(|c| {
+                        PendingFault::Drive(
+                            c.control.clone(),
+                            node(&f.axis),
+                            shaftcal_sim::canopen::Fault::HeartbeatStop(true),
+                        )
+                    }),
                 };
                 pending.map(|p| (f.after_moves, p))
             }

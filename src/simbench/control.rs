@@ -37,6 +37,18 @@ pub enum Command {
     Status {},
     /// The true shaft angles.
     Shafts {},
+    /// Set the true shaft angles, degrees (only when the drives are external: `--can none`).
+    SetShafts {
+        /// INS azimuth β.
+        #[serde(default)]
+        ins_azimuth_deg: Option<f64>,
+        /// Star-sensor azimuth γ.
+        #[serde(default)]
+        star_azimuth_deg: Option<f64>,
+        /// Star-sensor pitch θ.
+        #[serde(default)]
+        star_pitch_deg: Option<f64>,
+    },
     /// The bench truth and where each theodolite stands.
     Truth {},
     /// Change part of the bench truth (`[sim.truth]` names, and the fixtures' mirror and cube).
@@ -158,7 +170,7 @@ pub enum ControlError {
     NotJson(String),
     /// No `cmd`, an unknown one, or wrong fields.
     #[error(
-        "{0} (commands: status, shafts, truth, set_truth, point, inject, clear, time, pause, resume; docs/simulator.md §7)"
+        "{0} (commands: status, shafts, set_shafts, truth, set_truth, point, inject, clear, time, pause, resume; docs/simulator.md §7)"
     )]
     BadCommand(String),
     /// No such theodolite.
@@ -197,6 +209,24 @@ pub enum ControlError {
     /// The drives have stopped.
     #[error("the simulated drives have stopped; restart sim serve")]
     DrivesGone,
+    /// A drive command with no simulated drives.
+    #[error(
+        "the drives are external (sim serve --can none): fault them on their own side; only the theodolites can be faulted here"
+    )]
+    NoSimulatedDrives,
+    /// `set_shafts` while the simulated drives turn the shafts.
+    #[error(
+        "the simulated drives turn the shafts: move them over CAN, or start sim serve with --can none to report the angles of other drives with set_shafts"
+    )]
+    DrivesOwnShafts,
+    /// A shaft angle that is not a finite number.
+    #[error("{shaft}: {value} is not a finite angle in degrees")]
+    BadShaftAngle {
+        /// The field.
+        shaft: &'static str,
+        /// The value sent.
+        value: f64,
+    },
 }
 
 /// Parse one control line. Blank lines are not requests (`None`).
@@ -343,6 +373,25 @@ impl Controller {
         }
     }
 
+    /// The simulated drives' control, or why there is none.
+    fn drives(&self) -> Result<&shaftcal_sim::canopen::DriveControl, ControlError> {
+        self.devices
+            .can
+            .as_ref()
+            .map(|c| &c.control)
+            .ok_or(ControlError::NoSimulatedDrives)
+    }
+
+    fn shafts_doc(&self) -> Map<String, Value> {
+        let q = self.devices.shafts.snapshot();
+        obj(json!({
+            "ins_azimuth_deg": q.get(ShaftId::InsAzimuth).to_degrees(),
+            "star_azimuth_deg": q.get(ShaftId::StarAzimuth).to_degrees(),
+            "star_pitch_deg": q.get(ShaftId::StarPitch).to_degrees(),
+            "sim_time_s": self.devices.clock.now().as_secs_f64(),
+        }))
+    }
+
     fn world(&self) -> std::sync::MutexGuard<'_, World> {
         self.devices
             .world
@@ -358,14 +407,31 @@ impl Controller {
         let mut events = Vec::new();
         let fields = match command {
             Command::Status {} => self.status().await,
-            Command::Shafts {} => {
-                let q = self.devices.shafts.snapshot();
-                obj(json!({
-                    "ins_azimuth_deg": q.get(ShaftId::InsAzimuth).to_degrees(),
-                    "star_azimuth_deg": q.get(ShaftId::StarAzimuth).to_degrees(),
-                    "star_pitch_deg": q.get(ShaftId::StarPitch).to_degrees(),
-                    "sim_time_s": self.devices.clock.now().as_secs_f64(),
-                }))
+            Command::Shafts {} => self.shafts_doc(),
+            Command::SetShafts {
+                ins_azimuth_deg,
+                star_azimuth_deg,
+                star_pitch_deg,
+            } => {
+                if self.devices.can.is_some() {
+                    return Err(ControlError::DrivesOwnShafts);
+                }
+                let angles = [
+                    (ShaftId::InsAzimuth, "ins_azimuth_deg", *ins_azimuth_deg),
+                    (ShaftId::StarAzimuth, "star_azimuth_deg", *star_azimuth_deg),
+                    (ShaftId::StarPitch, "star_pitch_deg", *star_pitch_deg),
+                ];
+                for (_, shaft, v) in angles {
+                    if let Some(value) = v.filter(|v| !v.is_finite()) {
+                        return Err(ControlError::BadShaftAngle { shaft, value });
+                    }
+                }
+                for (id, _, v) in angles {
+                    if let Some(deg) = v {
+                        self.devices.shafts.set(id, deg.to_radians());
+                    }
+                }
+                self.shafts_doc()
             }
             Command::Truth {} => self.truth_doc(),
             Command::SetTruth { truth } => {
@@ -428,15 +494,13 @@ impl Controller {
                     (None, Some(n)) => {
                         let n = self.node(*n)?;
                         let pending = self
-                            .devices
-                            .can
-                            .control
+                            .drives()?
                             .pending()
                             .await
                             .iter()
                             .filter(|p| p.node == n)
                             .count();
-                        if !self.devices.can.control.clear(Some(n)).await {
+                        if !self.drives()?.clear(Some(n)).await {
                             return Err(ControlError::DrivesGone);
                         }
                         cleared.insert(format!("node {n}"), pending.into());
@@ -446,13 +510,15 @@ impl Controller {
                         for (name, t) in self.theodolites() {
                             cleared.insert(format!("theodolite {name}"), t.clear_faults().into());
                         }
-                        let pending = self.devices.can.control.pending().await;
-                        for n in &self.nodes {
-                            let k = pending.iter().filter(|p| p.node == *n).count();
-                            cleared.insert(format!("node {n}"), k.into());
-                        }
-                        if !self.devices.can.control.clear(None).await {
-                            return Err(ControlError::DrivesGone);
+                        if let Ok(drives) = self.drives() {
+                            let pending = drives.pending().await;
+                            for n in &self.nodes {
+                                let k = pending.iter().filter(|p| p.node == *n).count();
+                                cleared.insert(format!("node {n}"), k.into());
+                            }
+                            if !drives.clear(None).await {
+                                return Err(ControlError::DrivesGone);
+                            }
                         }
                         events.push(cleared_event("all".into()));
                     }
@@ -502,8 +568,12 @@ impl Controller {
             );
         }
         let mut drives = Map::new();
-        let pending = self.devices.can.control.pending().await;
-        for n in &self.nodes {
+        let control = self.drives().ok();
+        let pending = match control {
+            Some(c) => c.pending().await,
+            None => Vec::new(),
+        };
+        for n in control.map_or(&[][..], |_| &self.nodes[..]) {
             let list: Vec<Value> = pending
                 .iter()
                 .filter(|p| p.node == *n)
@@ -514,7 +584,10 @@ impl Controller {
                     })
                 })
                 .collect();
-            let st = self.devices.can.control.status(*n).await;
+            let st = match control {
+                Some(c) => c.status(*n).await,
+                None => None,
+            };
             drives.insert(
                 n.to_string(),
                 json!({
@@ -634,13 +707,7 @@ impl Controller {
             }
             ParsedFault::Drive(n, f) => {
                 let n = self.node(n)?;
-                if !self
-                    .devices
-                    .can
-                    .control
-                    .inject_after(n, after, f.to_sim())
-                    .await
-                {
+                if !self.drives()?.inject_after(n, after, f.to_sim()).await {
                     return Err(ControlError::DrivesGone);
                 }
                 Ok(FaultEvent {

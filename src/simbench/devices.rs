@@ -1,8 +1,10 @@
 //! Starting the simulated devices of a bench configuration: one simulated GeoCOM theodolite per
 //! configured instrument on its own pseudo-terminal (and, for `sim serve --tcp`, on a TCP port
 //! too), and the three simulated CiA 402 drives behind an emulated SLCAN adapter on another
-//! pseudo-terminal or on a SocketCAN interface. All of them run on one simulated clock. Used by
-//! `shaftcal run` (backend "sim") and `shaftcal sim serve`.
+//! pseudo-terminal or on a SocketCAN interface, or no drives at all (`sim serve --can none`:
+//! drives of another implementation turn the shafts and report them on the control channel).
+//! All of them run on one simulated clock. Used by `shaftcal run` (backend "sim") and
+//! `shaftcal sim serve`.
 
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
@@ -28,14 +30,27 @@ pub enum CanEndpoint {
     SocketCan(String),
 }
 
+/// Where `sim serve` puts the simulated drives.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub enum DriveTransport {
+    /// Behind an emulated SLCAN adapter on a pseudo-terminal.
+    #[default]
+    Slcan,
+    /// On this SocketCAN interface.
+    SocketCan(String),
+    /// No simulated drives: the shafts are turned by drives of another implementation, which
+    /// report their angles with the control channel's `set_shafts`.
+    External,
+}
+
 /// How the simulated devices are reached.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct DeviceOptions {
     /// Also serve each theodolite on TCP: port 0 picks free ports, any other port is the first of
     /// consecutive ports in the order of the theodolites' names.
     pub tcp: Option<SocketAddr>,
-    /// Put the drives on this SocketCAN interface instead of an SLCAN pseudo-terminal.
-    pub socketcan: Option<String>,
+    /// Where the drives are.
+    pub drives: DriveTransport,
 }
 
 /// The running simulated drives.
@@ -60,8 +75,8 @@ pub struct SimDevices {
     pub theodolites: BTreeMap<String, PtyServer>,
     /// Theodolites by name, on TCP (with [`DeviceOptions::tcp`]).
     pub tcp: BTreeMap<String, TcpServer>,
-    /// The drives.
-    pub can: SimCan,
+    /// The simulated drives (`None`: the drives are external, [`DriveTransport::External`]).
+    pub can: Option<SimCan>,
 }
 
 /// Why the simulated devices could not start.
@@ -101,9 +116,9 @@ pub enum StartError {
 impl SimDevices {
     /// The SLCAN adapter's pseudo-terminal, if the drives are behind one.
     pub fn slcan_path(&self) -> Option<&std::path::Path> {
-        match &self.can.endpoint {
-            CanEndpoint::Slcan(p) => Some(p),
-            CanEndpoint::SocketCan(_) => None,
+        match self.can.as_ref().map(|c| &c.endpoint) {
+            Some(CanEndpoint::Slcan(p)) => Some(p),
+            Some(CanEndpoint::SocketCan(_)) | None => None,
         }
     }
 
@@ -127,9 +142,10 @@ impl SimDevices {
             .iter()
             .map(|(k, v)| (k.clone(), v.addr.to_string().into()))
             .collect();
-        let can = match &self.can.endpoint {
-            CanEndpoint::Slcan(p) => serde_json::json!({ "slcan": p.display().to_string() }),
-            CanEndpoint::SocketCan(i) => serde_json::json!({ "socketcan": i }),
+        let can = match self.can.as_ref().map(|c| &c.endpoint) {
+            Some(CanEndpoint::Slcan(p)) => serde_json::json!({ "slcan": p.display().to_string() }),
+            Some(CanEndpoint::SocketCan(i)) => serde_json::json!({ "socketcan": i }),
+            None => serde_json::json!({ "external": true }),
         };
         serde_json::json!({ "theodolites": t, "tcp": tcp, "can": can })
     }
@@ -142,7 +158,7 @@ impl SimDevices {
         for t in self.tcp.into_values() {
             t.task.abort();
         }
-        for t in self.can.tasks {
+        for t in self.can.into_iter().flat_map(|c| c.tasks) {
             t.abort();
         }
     }
@@ -187,18 +203,19 @@ pub fn start(cfg: &BenchConfig) -> Result<SimDevices, StartError> {
     let (path, h) =
         serve_slcan_pty_with_clock(parts.bus.clone(), parts.shafts.clone(), parts.clock.clone())
             .map_err(StartError::Pty)?;
-    Ok(parts.with_can(SimCan {
+    Ok(parts.with_can(Some(SimCan {
         endpoint: CanEndpoint::Slcan(path),
         control: h.control,
         tasks: vec![h.task.abort_handle()],
-    }))
+    })))
 }
 
 /// Start the simulated devices of `cfg` reachable as `opts` says (`shaftcal sim serve`).
 pub async fn start_with(cfg: &BenchConfig, opts: &DeviceOptions) -> Result<SimDevices, StartError> {
-    let mut devices = match &opts.socketcan {
-        None => start(cfg)?,
-        Some(iface) => {
+    let mut devices = match &opts.drives {
+        DriveTransport::Slcan => start(cfg)?,
+        DriveTransport::External => Parts::new(cfg)?.with_can(None),
+        DriveTransport::SocketCan(iface) => {
             let parts = Parts::new(cfg)?;
             let sock = crate::can::socketcan::SocketCanBus::open(iface).map_err(|source| {
                 StartError::SocketCan {
@@ -212,11 +229,11 @@ pub async fn start_with(cfg: &BenchConfig, opts: &DeviceOptions) -> Result<SimDe
                 parts.clock.clone(),
             );
             let bridge = crate::can::sim::attach(sock, link);
-            parts.with_can(SimCan {
+            parts.with_can(Some(SimCan {
                 endpoint: CanEndpoint::SocketCan(iface.clone()),
                 control,
                 tasks: vec![drives.abort_handle(), bridge.abort_handle()],
-            })
+            }))
         }
     };
     if let Some(base) = opts.tcp {
@@ -315,7 +332,7 @@ impl Parts {
         })
     }
 
-    fn with_can(self, can: SimCan) -> SimDevices {
+    fn with_can(self, can: Option<SimCan>) -> SimDevices {
         SimDevices {
             world: Arc::new(Mutex::new(self.world)),
             shafts: self.shafts,

@@ -232,9 +232,9 @@ pub async fn run(mut cfg: BenchConfig, opts: ServeOptions) -> Result<(), ServeEr
             }
         });
     }
-    {
+    if let Some(can) = &devices.can {
         let (stx, mut srx) = mpsc::unbounded_channel();
-        devices.can.control.report_faults(stx).await;
+        can.control.report_faults(stx).await;
         let out = fired_tx.clone();
         tokio::spawn(async move {
             while let Some(f) = srx.recv().await {
