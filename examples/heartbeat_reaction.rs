@@ -13,7 +13,7 @@ use std::time::Duration;
 
 use shaftcal::can::mem::MemBus;
 use shaftcal::canopen::master::{FrameDirection, FrameRecord, Master, MasterConfig};
-use shaftcal::gimbal::{AxisConfig, AxisId, GimbalConfig};
+use shaftcal::gimbal::{AxisConfig, GimbalConfig, ShaftId};
 use shaftcal::run::guard::DriveGuard;
 use shaftcal::run::link::LinkWatch;
 use shaftcal::sim::bench::ShaftState;
@@ -53,7 +53,7 @@ async fn trial(hb_timeout: Duration) -> Option<Duration> {
         d.inject(LOST_NODE as u8, Fault::HeartbeatStop(true)).await;
     });
     tokio::select! {
-        r = guard.move_axis(AxisId::InsAzimuth, 120.0) => {
+        r = guard.move_axis(ShaftId::InsAzimuth, 120.0) => {
             eprintln!("the move ended first: {:?}", r.map(|_| ()));
             return None;
         }

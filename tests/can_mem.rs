@@ -12,7 +12,7 @@ use shaftcal::canopen::cia402::State;
 use shaftcal::canopen::master::{FrameDirection, Master, MasterConfig, SdoError};
 use shaftcal::canopen::nmt::NmtState;
 use shaftcal::canopen::sdo::AbortCode;
-use shaftcal::gimbal::{AxisError, AxisId, Gimbal, LimitSource, Procedure, Rotation};
+use shaftcal::gimbal::{AxisError, Gimbal, LimitSource, Procedure, Rotation};
 use shaftcal_sim::bench::{ShaftId, ShaftState};
 use shaftcal_sim::canopen::{BusConfig, DriveControl, Fault};
 
@@ -44,7 +44,7 @@ fn truth(shafts: &ShaftState, id: ShaftId) -> f64 {
 #[tokio::test(start_paused = true)]
 async fn full_pitch_sweep_matches_the_truth() {
     let mut b = bench().await;
-    for a in AxisId::ALL {
+    for a in ShaftId::ALL {
         assert_eq!(
             b.gimbal.axis(a).status().state,
             Some(State::OperationEnabled)
@@ -59,7 +59,7 @@ async fn full_pitch_sweep_matches_the_truth() {
         .unwrap();
         assert_eq!(b.gimbal.axis(a).nmt_state(), Some(NmtState::Operational));
     }
-    let pitch = b.gimbal.axis(AxisId::StarPitch);
+    let pitch = b.gimbal.axis(ShaftId::StarPitch);
     let (lo, hi) = pitch.drive_limits_deg().unwrap();
     assert!(
         (lo + 81.0).abs() < 1e-3 && (hi - 81.0).abs() < 1e-3,
@@ -86,8 +86,8 @@ async fn full_pitch_sweep_matches_the_truth() {
 async fn azimuth_turns_each_way_match_the_truth() {
     let mut b = bench().await;
     for (id, shaft) in [
-        (AxisId::StarAzimuth, ShaftId::StarAzimuth),
-        (AxisId::InsAzimuth, ShaftId::InsAzimuth),
+        (ShaftId::StarAzimuth, ShaftId::StarAzimuth),
+        (ShaftId::InsAzimuth, ShaftId::InsAzimuth),
     ] {
         let cw = b
             .gimbal
@@ -124,7 +124,7 @@ async fn targets_outside_limits_are_refused_before_sending() {
     cfg.star_pitch.max_deg = Some(90.0);
     let mut g = Gimbal::connect(&master, cfg).await.unwrap();
     let mut records = master.frame_records();
-    let e = g.move_axis(AxisId::StarPitch, 85.0).await.unwrap_err();
+    let e = g.move_axis(ShaftId::StarPitch, 85.0).await.unwrap_err();
     assert!(
         matches!(
             e,
@@ -135,7 +135,7 @@ async fn targets_outside_limits_are_refused_before_sending() {
         ),
         "{e}"
     );
-    let e = g.move_axis(AxisId::StarPitch, -95.0).await.unwrap_err();
+    let e = g.move_axis(ShaftId::StarPitch, -95.0).await.unwrap_err();
     assert!(
         matches!(
             e,
@@ -175,7 +175,7 @@ async fn drive_fault_during_a_move_is_reset_and_retried() {
         wait_moving(&b.master, 3, 0).await;
         b.drives.inject(3, Fault::DriveFault(0x2310)).await;
     };
-    let (r, ()) = tokio::join!(b.gimbal.move_axis(AxisId::StarPitch, 60.0), moving);
+    let (r, ()) = tokio::join!(b.gimbal.move_axis(ShaftId::StarPitch, 60.0), moving);
     let r = r.unwrap();
     assert_eq!(r.target_deg, 60.0);
     assert!((truth(&b.shafts, ShaftId::StarPitch) - 60.0).abs() <= COUNT_DEG);
@@ -191,7 +191,7 @@ async fn drive_fault_without_retry_stops_all_axes() {
         wait_moving(&b.master, 3, 0).await;
         b.drives.inject(3, Fault::DriveFault(0x2310)).await;
     };
-    let (r, ()) = tokio::join!(b.gimbal.move_axis(AxisId::StarPitch, 60.0), moving);
+    let (r, ()) = tokio::join!(b.gimbal.move_axis(ShaftId::StarPitch, 60.0), moving);
     match r.unwrap_err() {
         AxisError::Fault {
             error_code, emcy, ..
@@ -202,7 +202,7 @@ async fn drive_fault_without_retry_stops_all_axes() {
         e => panic!("{e}"),
     }
     // The other axes were quick-stopped (quick stop option 2 ends in switch on disabled).
-    for a in [AxisId::InsAzimuth, AxisId::StarAzimuth] {
+    for a in [ShaftId::InsAzimuth, ShaftId::StarAzimuth] {
         let s = b
             .drives
             .status(b.gimbal.axis(a).node().get())
@@ -225,7 +225,7 @@ async fn following_error_ends_the_move() {
         wait_moving(&b.master, 3, 0).await;
         b.drives.inject(3, Fault::Stall).await;
     };
-    let (r, ()) = tokio::join!(b.gimbal.move_axis(AxisId::StarPitch, -70.0), moving);
+    let (r, ()) = tokio::join!(b.gimbal.move_axis(ShaftId::StarPitch, -70.0), moving);
     let e = r.unwrap_err();
     assert!(
         matches!(
@@ -248,7 +248,7 @@ async fn heartbeat_loss_ends_the_move_without_hanging() {
         b.drives.inject(3, Fault::Silence(true)).await;
     };
     let t0 = tokio::time::Instant::now();
-    let (r, ()) = tokio::join!(b.gimbal.move_axis(AxisId::StarPitch, 70.0), moving);
+    let (r, ()) = tokio::join!(b.gimbal.move_axis(ShaftId::StarPitch, 70.0), moving);
     let e = r.unwrap_err();
     assert!(matches!(e, AxisError::HeartbeatLost { .. }), "{e}");
     assert!(t0.elapsed() < Duration::from_secs(2), "{:?}", t0.elapsed());
@@ -260,7 +260,7 @@ async fn sdo_abort_is_a_clear_error() {
     b.drives.inject(3, Fault::AbortNextSdo(0x0606_0000)).await;
     let e = b
         .gimbal
-        .move_axis(AxisId::StarPitch, 10.0)
+        .move_axis(ShaftId::StarPitch, 10.0)
         .await
         .unwrap_err();
     match &e {
@@ -278,7 +278,7 @@ async fn lost_sdo_response_is_retried() {
     let mut records = b.master.frame_records();
     b.drives.inject(3, Fault::DropSdoResponses(1)).await;
     let t0 = tokio::time::Instant::now();
-    let r = b.gimbal.move_axis(AxisId::StarPitch, 20.0).await.unwrap();
+    let r = b.gimbal.move_axis(ShaftId::StarPitch, 20.0).await.unwrap();
     assert_eq!(r.actual_counts, r.target_counts);
     assert!(
         t0.elapsed() >= Duration::from_millis(500),
@@ -303,11 +303,11 @@ async fn quick_stop_during_a_move() {
     };
     // Start a long move, quick-stop once it is moving (select drops the move future).
     tokio::select! {
-        _ = b.gimbal.move_axis(AxisId::StarPitch, 80.0) => panic!("move finished first"),
+        _ = b.gimbal.move_axis(ShaftId::StarPitch, 80.0) => panic!("move finished first"),
         () = moving => {}
     }
     b.gimbal
-        .axis_mut(AxisId::StarPitch)
+        .axis_mut(ShaftId::StarPitch)
         .quick_stop()
         .await
         .unwrap();
@@ -319,7 +319,7 @@ async fn quick_stop_during_a_move() {
         deg(stopped_at)
     );
     // Enable again and finish the move from where it stopped.
-    let a = b.gimbal.axis_mut(AxisId::StarPitch);
+    let a = b.gimbal.axis_mut(ShaftId::StarPitch);
     a.enable().await.unwrap();
     let r = a.move_to(80.0).await.unwrap();
     assert_eq!(r.actual_counts, r.target_counts);

@@ -10,7 +10,7 @@ use can_support::{COUNT_DEG, deg, gimbal_config};
 use shaftcal::can::slcan::{Bitrate, SlcanBus};
 use shaftcal::canopen::NodeId;
 use shaftcal::canopen::master::{Master, MasterConfig};
-use shaftcal::gimbal::{AxisId, Gimbal, Rotation};
+use shaftcal::gimbal::{Gimbal, Rotation};
 use shaftcal_sim::bench::{ShaftId, ShaftState};
 use shaftcal_sim::canopen::{BusConfig, serve_slcan_pty};
 
@@ -31,17 +31,17 @@ async fn sweep_and_turns_over_slcan_on_a_pty() {
         }
         let t = deg(shafts.snapshot().get(ShaftId::StarPitch));
         assert!((t - 80.0).abs() <= COUNT_DEG, "truth {t}");
-        g.azimuth_turns(AxisId::StarAzimuth, Rotation::Clockwise, 1, 90.0)
+        g.azimuth_turns(ShaftId::StarAzimuth, Rotation::Clockwise, 1, 90.0)
             .await
             .unwrap();
         let t = deg(shafts.snapshot().get(ShaftId::StarAzimuth));
         assert!((t - 360.0).abs() <= COUNT_DEG, "cw truth {t}");
-        g.azimuth_turns(AxisId::StarAzimuth, Rotation::CounterClockwise, 1, 90.0)
+        g.azimuth_turns(ShaftId::StarAzimuth, Rotation::CounterClockwise, 1, 90.0)
             .await
             .unwrap();
         let t = deg(shafts.snapshot().get(ShaftId::StarAzimuth));
         assert!(t.abs() <= COUNT_DEG, "ccw truth {t}");
-        g.azimuth_turns(AxisId::InsAzimuth, Rotation::CounterClockwise, 1, 180.0)
+        g.azimuth_turns(ShaftId::InsAzimuth, Rotation::CounterClockwise, 1, 180.0)
             .await
             .unwrap();
         let t = deg(shafts.snapshot().get(ShaftId::InsAzimuth));
@@ -97,7 +97,7 @@ async fn silent_adapter_over_a_duplex_stream() {
     let bus = SlcanBus::open(host, Bitrate::M1).await.unwrap();
     let (master, _tasks) = Master::start(bus, MasterConfig::default());
     let mut g = Gimbal::connect(&master, gimbal_config()).await.unwrap();
-    let r = g.move_axis(AxisId::StarPitch, -45.0).await.unwrap();
+    let r = g.move_axis(ShaftId::StarPitch, -45.0).await.unwrap();
     assert_eq!(r.actual_counts, r.target_counts);
     let t = deg(shafts.snapshot().get(ShaftId::StarPitch));
     assert!((t + 45.0).abs() <= COUNT_DEG, "truth {t}");

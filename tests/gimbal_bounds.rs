@@ -13,7 +13,7 @@ use can_support::{attach_drives, gimbal_config};
 use shaftcal::can::mem::MemBus;
 use shaftcal::canopen::cia402::State;
 use shaftcal::canopen::master::{Master, MasterConfig};
-use shaftcal::gimbal::{AxisError, AxisId, Gimbal, TeardownBounds};
+use shaftcal::gimbal::{AxisError, Gimbal, ShaftId, TeardownBounds};
 use shaftcal_sim::bench::ShaftState;
 use shaftcal_sim::canopen::BusConfig;
 
@@ -48,7 +48,7 @@ async fn teardown_is_bounded_when_a_drive_never_settles() {
     // The park bound plus one SDO exchange per disable, nothing open-ended.
     assert!(took <= bounds.park + Duration::from_secs(5), "{took:?}");
     tokio::time::sleep(Duration::from_millis(200)).await;
-    for id in AxisId::ALL {
+    for id in ShaftId::ALL {
         assert_ne!(
             g.axis(id).status().state,
             Some(State::OperationEnabled),

@@ -288,7 +288,7 @@ fn sweep_recording(dir: &Path) -> PathBuf {
     .unwrap();
     let args = shaftcal::run::SweepRequest {
         config: cfg,
-        axis: "star_pitch".into(),
+        axis: shaftcal::gimbal::ShaftId::StarPitch,
         from: -40.0,
         to: 40.0,
         step: 40.0,

@@ -11,7 +11,7 @@ use std::time::Duration;
 use can_support::{attach_drives, gimbal_config};
 use shaftcal::can::mem::MemBus;
 use shaftcal::canopen::master::{FrameDirection, FrameRecord, Master, MasterConfig};
-use shaftcal::gimbal::AxisId;
+use shaftcal::gimbal::ShaftId;
 use shaftcal::procedure::bench::{BenchError, StopKind};
 use shaftcal::run::guard::{DriveError, DriveGuard};
 use shaftcal::run::link::LinkWatch;
@@ -161,7 +161,7 @@ async fn a_lost_drive_ends_a_move_of_another_axis() {
     // A long move (about 4 s at 90°/s); the heartbeat of the pitch drive stops after 0.3 s.
     let t0 = tokio::time::Instant::now();
     let r2 = tokio::select! {
-        m = r.guard.move_axis(AxisId::InsAzimuth, 350.0) => Err(m.map(|_| ())),
+        m = r.guard.move_axis(ShaftId::InsAzimuth, 350.0) => Err(m.map(|_| ())),
         l = links.lost() => Ok(l),
     };
     let lost = r2.expect("the link watch ends the move first");
@@ -184,7 +184,7 @@ async fn no_set_point_goes_out_while_a_link_is_lost_or_to_a_drive_not_enabled() 
     let _ = sent_to(&mut r.frames, 3);
     let e = r
         .guard
-        .move_axis(AxisId::StarPitch, 10.0)
+        .move_axis(ShaftId::StarPitch, 10.0)
         .await
         .unwrap_err();
     assert!(matches!(e, DriveError::NotEnabled { .. }), "{e}");
@@ -197,7 +197,7 @@ async fn no_set_point_goes_out_while_a_link_is_lost_or_to_a_drive_not_enabled() 
     let _ = sent_to(&mut r.frames, 1);
     let e = r
         .guard
-        .move_axis(AxisId::InsAzimuth, 10.0)
+        .move_axis(ShaftId::InsAzimuth, 10.0)
         .await
         .unwrap_err();
     assert!(
@@ -214,7 +214,7 @@ async fn a_panic_in_a_step_is_caught_and_the_teardown_after_it_runs() {
     let mut r = rig();
     r.guard.connect(gimbal_config()).await.unwrap();
     let body = async {
-        r.guard.move_axis(AxisId::StarPitch, 5.0).await.unwrap();
+        r.guard.move_axis(ShaftId::StarPitch, 5.0).await.unwrap();
         if r.guard.gimbal().is_some() {
             panic!("a bug in a step");
         }

@@ -19,6 +19,63 @@ pub enum ShaftId {
     StarPitch,
 }
 
+impl ShaftId {
+    /// All three, in the order of the angles (β, γ, θ).
+    pub const ALL: [ShaftId; 3] = [Self::InsAzimuth, Self::StarAzimuth, Self::StarPitch];
+
+    /// The shaft's name as configurations and records write it (its serde name), e.g.
+    /// `star_pitch`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::InsAzimuth => "ins_azimuth",
+            Self::StarAzimuth => "star_azimuth",
+            Self::StarPitch => "star_pitch",
+        }
+    }
+
+    /// The shaft's place in (β, γ, θ) arrays.
+    pub fn index(self) -> usize {
+        match self {
+            Self::InsAzimuth => 0,
+            Self::StarAzimuth => 1,
+            Self::StarPitch => 2,
+        }
+    }
+}
+
+/// A shaft name that is none of `ins_azimuth`, `star_azimuth`, `star_pitch`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct UnknownShaft(pub String);
+
+impl std::fmt::Display for UnknownShaft {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "unknown shaft `{}`: use ins_azimuth, star_azimuth or star_pitch",
+            self.0
+        )
+    }
+}
+
+impl std::error::Error for UnknownShaft {}
+
+impl std::str::FromStr for ShaftId {
+    type Err = UnknownShaft;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|id| id.as_str() == s)
+            .ok_or_else(|| UnknownShaft(s.to_string()))
+    }
+}
+
+impl std::fmt::Display for ShaftId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
 /// The true shaft angles, radians.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct ShaftAngles {

@@ -300,7 +300,7 @@ pub struct SweepArgs {
     pub config: PathBuf,
     /// The axis: ins_azimuth, star_azimuth or star_pitch.
     #[arg(long)]
-    pub axis: String,
+    pub axis: shaftcal::gimbal::ShaftId,
     /// First position, degrees.
     #[arg(long, allow_hyphen_values = true)]
     pub from: f64,

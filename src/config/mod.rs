@@ -15,6 +15,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+use shaftcal_sim::bench::ShaftId;
 
 /// Which bench the procedure runs against.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -456,7 +457,7 @@ pub struct SimFault {
     pub instrument: Option<String>,
     /// The axis (for `drive_fault` and `heartbeat_loss`): ins_azimuth, star_azimuth, star_pitch.
     #[serde(default)]
-    pub axis: Option<String>,
+    pub axis: Option<ShaftId>,
 }
 
 /// Kinds of injected fault.
@@ -897,10 +898,7 @@ impl BenchConfig {
                             );
                         }
                         SimFaultKind::DriveFault | SimFaultKind::HeartbeatLoss
-                            if !matches!(
-                                f.axis.as_deref(),
-                                Some("ins_azimuth" | "star_azimuth" | "star_pitch")
-                            ) =>
+                            if f.axis.is_none() =>
                         {
                             return err(
                                 "sim.fault.axis".into(),

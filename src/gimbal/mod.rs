@@ -17,37 +17,9 @@ use axis::Axis;
 
 use crate::canopen::master::Master;
 
-/// The three shafts.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum AxisId {
-    /// INS azimuth β.
-    InsAzimuth,
-    /// Star-sensor azimuth γ.
-    StarAzimuth,
-    /// Star-sensor pitch θ.
-    StarPitch,
-}
-
-impl AxisId {
-    /// All axes.
-    pub const ALL: [AxisId; 3] = [Self::InsAzimuth, Self::StarAzimuth, Self::StarPitch];
-
-    /// The axis's name as records show it (its serde name), e.g. `star_pitch`.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Self::InsAzimuth => "ins_azimuth",
-            Self::StarAzimuth => "star_azimuth",
-            Self::StarPitch => "star_pitch",
-        }
-    }
-}
-
-impl std::fmt::Display for AxisId {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
+/// The three shafts: one identifier for the simulator, the drivers, the procedure and the
+/// records (`ins_azimuth`, `star_azimuth`, `star_pitch`).
+pub use shaftcal_sim::bench::ShaftId;
 
 /// Sense of an azimuth rotation, seen from above (azimuth angles grow clockwise).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -136,14 +108,6 @@ pub struct Gimbal {
     procedure: Procedure,
 }
 
-fn index(id: AxisId) -> usize {
-    match id {
-        AxisId::InsAzimuth => 0,
-        AxisId::StarAzimuth => 1,
-        AxisId::StarPitch => 2,
-    }
-}
-
 impl Gimbal {
     /// Connect the three axes (see [`Axis::connect`]) and enable them.
     pub async fn connect(master: &Master, cfg: GimbalConfig) -> Result<Self, AxisError> {
@@ -202,7 +166,7 @@ impl Gimbal {
         };
         self.quick_stop_all().await;
         let deadline = tokio::time::Instant::now() + bounds.park;
-        for (i, id) in AxisId::ALL.into_iter().enumerate() {
+        for (i, id) in ShaftId::ALL.into_iter().enumerate() {
             let park = self.park_deg[i];
             let a = self.axis_mut(id);
             let name = a.config().name.clone();
@@ -227,7 +191,7 @@ impl Gimbal {
                 }
             }
         }
-        for id in AxisId::ALL {
+        for id in ShaftId::ALL {
             let a = self.axis_mut(id);
             if let Err(e) = a.disable().await {
                 report
@@ -244,13 +208,13 @@ impl Gimbal {
     }
 
     /// One axis.
-    pub fn axis(&self, id: AxisId) -> &Axis {
-        &self.axes[index(id)]
+    pub fn axis(&self, id: ShaftId) -> &Axis {
+        &self.axes[id.index()]
     }
 
     /// One axis, mutable.
-    pub fn axis_mut(&mut self, id: AxisId) -> &mut Axis {
-        &mut self.axes[index(id)]
+    pub fn axis_mut(&mut self, id: ShaftId) -> &mut Axis {
+        &mut self.axes[id.index()]
     }
 
     /// Status of every axis.
@@ -274,7 +238,7 @@ impl Gimbal {
     }
 
     /// Move one axis and wait until settled, with the failure policy.
-    pub async fn move_axis(&mut self, id: AxisId, deg: f64) -> Result<MoveReport, AxisError> {
+    pub async fn move_axis(&mut self, id: ShaftId, deg: f64) -> Result<MoveReport, AxisError> {
         let r = self.move_once(id, deg).await;
         match r {
             Err(AxisError::OutOfLimits { .. }) => r,
@@ -300,7 +264,7 @@ impl Gimbal {
         }
     }
 
-    async fn move_once(&mut self, id: AxisId, deg: f64) -> Result<MoveReport, AxisError> {
+    async fn move_once(&mut self, id: ShaftId, deg: f64) -> Result<MoveReport, AxisError> {
         self.axis_mut(id).move_to(deg).await
     }
 
@@ -314,11 +278,11 @@ impl Gimbal {
     ) -> Result<Vec<MoveReport>, AxisError> {
         let targets = sweep_targets(from, to, step)?;
         for &t in &targets {
-            self.axis(AxisId::StarPitch).check_target(t)?;
+            self.axis(ShaftId::StarPitch).check_target(t)?;
         }
         let mut out = Vec::with_capacity(targets.len());
         for t in targets {
-            out.push(self.move_axis(AxisId::StarPitch, t).await?);
+            out.push(self.move_axis(ShaftId::StarPitch, t).await?);
         }
         Ok(out)
     }
@@ -327,7 +291,7 @@ impl Gimbal {
     /// starting from its present position.
     pub async fn azimuth_turns(
         &mut self,
-        id: AxisId,
+        id: ShaftId,
         rotation: Rotation,
         turns: u32,
         step: f64,
@@ -356,7 +320,7 @@ impl Gimbal {
     /// Move every axis to its park angle.
     pub async fn park(&mut self) -> Result<Vec<MoveReport>, AxisError> {
         let mut out = Vec::new();
-        for (i, id) in AxisId::ALL.into_iter().enumerate() {
+        for (i, id) in ShaftId::ALL.into_iter().enumerate() {
             out.push(self.move_axis(id, self.park_deg[i]).await?);
         }
         Ok(out)

@@ -10,24 +10,8 @@ use crate::config::BenchConfig;
 use crate::procedure::acquire::{held_out_azimuths_deg, held_out_pitches_deg};
 use crate::procedure::bench::{StationId, Target};
 use crate::procedure::measure::{Role, Step};
+pub use crate::procedure::setups::carriers;
 use crate::procedure::setups::{Placement, Placements, operator_tasks};
-pub use crate::procedure::setups::{carriers, shaft_index};
-
-/// The three shafts in the order of the acquisition's shaft vector (β, γ, θ).
-pub const SHAFTS: [ShaftId; 3] = [
-    ShaftId::InsAzimuth,
-    ShaftId::StarAzimuth,
-    ShaftId::StarPitch,
-];
-
-/// The configuration key of a shaft's axis.
-pub fn shaft_key(s: ShaftId) -> &'static str {
-    match s {
-        ShaftId::InsAzimuth => "ins_azimuth",
-        ShaftId::StarAzimuth => "star_azimuth",
-        ShaftId::StarPitch => "star_pitch",
-    }
-}
 
 /// One thing the bench does.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -103,7 +87,7 @@ impl Walker<'_> {
     }
 
     fn shafts(&mut self, step: Step, want: [f64; 3]) {
-        for (k, shaft) in SHAFTS.into_iter().enumerate() {
+        for (k, shaft) in ShaftId::ALL.into_iter().enumerate() {
             if (self.shafts[k] - want[k]).abs() > 1e-9 || !self.sighted {
                 self.push(
                     step,

@@ -11,7 +11,7 @@ use std::collections::{BTreeMap, BTreeSet};
 
 use serde::Serialize;
 
-use super::actions::{Action, Planned, carriers, shaft_index, shaft_key};
+use super::actions::{Action, Planned, carriers};
 use crate::procedure::bench::Target;
 
 /// Something only one action can use at a time.
@@ -38,7 +38,7 @@ enum Carrier {
 fn target_carriers(t: Target) -> Vec<Carrier> {
     let mut c: Vec<Carrier> = carriers(t)
         .iter()
-        .map(|&s| Carrier::Shaft(shaft_index(s)))
+        .map(|&s| Carrier::Shaft(s.index()))
         .collect();
     if matches!(
         t,
@@ -87,8 +87,8 @@ pub fn claims(p: &Planned, stations: &BTreeMap<String, String>) -> Claims {
     let mut c = Claims::default();
     match &p.action {
         Action::Move { shaft, .. } => {
-            c.resources.insert(Resource::Shaft(shaft_key(*shaft)));
-            c.moves.push(Carrier::Shaft(shaft_index(*shaft)));
+            c.resources.insert(Resource::Shaft(shaft.as_str()));
+            c.moves.push(Carrier::Shaft(shaft.index()));
             c.motion = true;
         }
         Action::SetUp {

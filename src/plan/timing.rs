@@ -5,7 +5,7 @@
 
 use serde::Serialize;
 
-use super::actions::{Action, Planned, shaft_index};
+use super::actions::{Action, Planned};
 use super::wire;
 use crate::config::{AxisConfig, BenchConfig, TheodoliteConfig};
 
@@ -46,7 +46,7 @@ pub fn duration_s(cfg: &BenchConfig, p: &Planned) -> f64 {
             to_deg,
         } => {
             let axes = cfg.axes.iter();
-            move_s(axes[shaft_index(*shaft)].1, *from_deg, *to_deg)
+            move_s(axes[shaft.index()].1, *from_deg, *to_deg)
         }
         Action::SetUp { .. } => bt.setup_s,
         Action::Point { instrument, .. } => theodolite(instrument).map_or(0.0, |t| t.positioning_s),

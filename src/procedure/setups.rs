@@ -53,21 +53,12 @@ impl Placement {
     }
 }
 
-/// Index of a shaft in the shaft vector (β, γ, θ).
-pub fn shaft_index(s: ShaftId) -> usize {
-    match s {
-        ShaftId::InsAzimuth => 0,
-        ShaftId::StarAzimuth => 1,
-        ShaftId::StarPitch => 2,
-    }
-}
-
 /// The shaft angles a target's direction depends on, in µdeg (so that equal commands compare
 /// equal).
 fn carrier_key(target: Target, shafts_deg: [f64; 3]) -> Vec<i64> {
     carriers(target)
         .iter()
-        .map(|s| (shafts_deg[shaft_index(*s)] * 1e6).round() as i64)
+        .map(|s| (shafts_deg[s.index()] * 1e6).round() as i64)
         .collect()
 }
 

@@ -403,7 +403,7 @@ impl Payload for CanFrame {
 /// A command sent to one gimbal axis.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct AxisCommand {
-    /// The axis name, e.g. `az` or `el`.
+    /// The shaft, as configurations name it: `ins_azimuth`, `star_azimuth` or `star_pitch`.
     pub axis: String,
     /// What was commanded, e.g. `move_absolute`, `halt`, `enable`, `home`.
     pub command: String,
@@ -441,7 +441,7 @@ impl Payload for AxisCommand {
 /// The status of one gimbal axis, with its decoded CiA 402 statusword.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct AxisStatus {
-    /// The axis name, e.g. `az` or `el`.
+    /// The shaft, as configurations name it: `ins_azimuth`, `star_azimuth` or `star_pitch`.
     pub axis: String,
     /// The actual position, degrees.
     #[serde(serialize_with = "finite")]

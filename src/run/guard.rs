@@ -10,7 +10,7 @@ use crate::canopen::cia402::{State, cw, obj};
 use crate::canopen::master::{Master, NodeHealth};
 use crate::canopen::nmt::NmtState;
 use crate::canopen::sdo::Address;
-use crate::gimbal::{AxisError, AxisId, Gimbal, GimbalConfig, MoveReport};
+use crate::gimbal::{AxisError, Gimbal, GimbalConfig, MoveReport, ShaftId};
 use crate::record::messages::StopKind;
 
 /// Why the guard refused or failed a move.
@@ -125,7 +125,7 @@ fn link_lost(h: &NodeHealth) -> Option<bool> {
 #[derive(Debug)]
 pub struct DriveGuard {
     master: Master,
-    nodes: Vec<(AxisId, String, NodeId)>,
+    nodes: Vec<(ShaftId, String, NodeId)>,
     gimbal: Option<Gimbal>,
     armed: bool,
 }
@@ -133,7 +133,7 @@ pub struct DriveGuard {
 impl DriveGuard {
     /// A guard over the nodes of `cfg` on `master`; nothing is sent yet.
     pub fn new(master: Master, cfg: &GimbalConfig) -> Self {
-        let nodes = AxisId::ALL
+        let nodes = ShaftId::ALL
             .into_iter()
             .zip([&cfg.ins_azimuth, &cfg.star_azimuth, &cfg.star_pitch])
             .filter_map(|(id, a)| NodeId::new(a.node_id).map(|n| (id, a.name.clone(), n)))
@@ -147,7 +147,7 @@ impl DriveGuard {
     }
 
     /// The configured axes: id, name, node.
-    pub fn nodes(&self) -> &[(AxisId, String, NodeId)] {
+    pub fn nodes(&self) -> &[(ShaftId, String, NodeId)] {
         &self.nodes
     }
 
@@ -203,7 +203,7 @@ impl DriveGuard {
 
     /// Move one axis and wait until settled. Refused, with nothing sent, while any drive's link is
     /// lost or when the axis is not in Operation Enabled.
-    pub async fn move_axis(&mut self, id: AxisId, deg: f64) -> Result<MoveReport, DriveError> {
+    pub async fn move_axis(&mut self, id: ShaftId, deg: f64) -> Result<MoveReport, DriveError> {
         if let Some(e) = self.first_lost() {
             return Err(e);
         }

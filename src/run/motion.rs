@@ -8,7 +8,7 @@ use shaftcal_sim::bench::ShaftId;
 use tokio::sync::Mutex;
 
 use super::guard::{DriveError, DriveGuard};
-use crate::gimbal::AxisId;
+
 use crate::procedure::bench::BenchError;
 use crate::record::Channel;
 use crate::record::messages::{AxisStatus, FrameTransform};
@@ -23,11 +23,11 @@ pub struct GimbalMotion {
     pub motion: Duration,
 }
 
-pub(crate) fn axis_id(shaft: ShaftId) -> AxisId {
+pub(crate) fn axis_id(shaft: ShaftId) -> ShaftId {
     match shaft {
-        ShaftId::InsAzimuth => AxisId::InsAzimuth,
-        ShaftId::StarAzimuth => AxisId::StarAzimuth,
-        ShaftId::StarPitch => AxisId::StarPitch,
+        ShaftId::InsAzimuth => ShaftId::InsAzimuth,
+        ShaftId::StarAzimuth => ShaftId::StarAzimuth,
+        ShaftId::StarPitch => ShaftId::StarPitch,
     }
 }
 

@@ -17,7 +17,7 @@ use super::record::{angle_record, exchange_record, hex};
 use crate::canopen::master::{Master, MasterTasks};
 use crate::config::{Backend, BenchConfig, CanTransport};
 use crate::geocom::{Client, InstrumentInfo, Port};
-use crate::gimbal::AxisId;
+use crate::gimbal::ShaftId;
 use crate::procedure::bench::BenchError;
 use crate::record::{self, Recorder};
 use crate::simbench::devices::{self, SimDevices};
@@ -123,7 +123,7 @@ impl Session {
         let mut g = guard.lock().await;
         g.connect(gcfg).await?;
         let gimbal = g.gimbal().ok_or(DriveError::NotConnected)?;
-        for a in AxisId::ALL {
+        for a in ShaftId::ALL {
             let ax = gimbal.axis(a);
             self.drive_ids.push(serde_json::json!({
                 "axis": a.as_str(),
@@ -142,10 +142,10 @@ impl Session {
         ) {
             (Some(f), Some(d)) => {
                 use crate::config::SimFaultKind as K;
-                let node = |axis: &Option<String>| match axis.as_deref() {
-                    Some("ins_azimuth") => cfg.axes.ins_azimuth.node_id,
-                    Some("star_azimuth") => cfg.axes.star_azimuth.node_id,
-                    _ => cfg.axes.star_pitch.node_id,
+                let node = |axis: &Option<ShaftId>| match axis {
+                    Some(ShaftId::InsAzimuth) => cfg.axes.ins_azimuth.node_id,
+                    Some(ShaftId::StarAzimuth) => cfg.axes.star_azimuth.node_id,
+                    Some(ShaftId::StarPitch) | None => cfg.axes.star_pitch.node_id,
                 };
                 let pending = match f.kind {
                     K::TheodoliteSilent => f

@@ -47,8 +47,8 @@ pub struct SweepSummary {
 pub struct SweepRequest {
     /// The bench configuration.
     pub config: std::path::PathBuf,
-    /// The axis: `ins_azimuth`, `star_azimuth` or `star_pitch`.
-    pub axis: String,
+    /// The shaft to sweep.
+    pub axis: ShaftId,
     /// First position, degrees.
     pub from: f64,
     /// Last position, degrees.
@@ -69,16 +69,7 @@ pub async fn ad_hoc_sweep(args: &SweepRequest) -> Result<SweepSummary, RunError>
         path: args.config.clone(),
         source: std::io::Error::new(std::io::ErrorKind::InvalidInput, m),
     };
-    let shaft = match args.axis.as_str() {
-        "ins_azimuth" => ShaftId::InsAzimuth,
-        "star_azimuth" => ShaftId::StarAzimuth,
-        "star_pitch" => ShaftId::StarPitch,
-        other => {
-            return Err(bad(format!(
-                "unknown axis `{other}`: use ins_azimuth, star_azimuth or star_pitch"
-            )));
-        }
-    };
+    let shaft = args.axis;
     let station = StationId::ALL
         .into_iter()
         .find(|s| s.key() == args.station)

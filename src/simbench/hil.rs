@@ -413,7 +413,7 @@ where
 
     async fn move_shaft(&mut self, shaft: ShaftId, deg: f64) -> Result<f64, BenchError> {
         let actual = self.motion.move_to(shaft, deg).await?;
-        self.shafts[crate::procedure::setups::shaft_index(shaft)] = deg;
+        self.shafts[shaft.index()] = deg;
         Ok(actual)
     }
 
