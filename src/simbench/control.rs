@@ -270,6 +270,24 @@ pub fn reply(id: &Value, outcome: &Result<Map<String, Value>, ControlError>) -> 
     Value::Object(o)
 }
 
+/// What is in view from each station: every target the procedure of `cfg` sights from it
+/// (docs/method/bench-layout.md §1.3), so that the run can turn an instrument from one to another.
+fn in_view(cfg: &BenchConfig) -> BTreeMap<StationId, Vec<Target>> {
+    let mut view: BTreeMap<StationId, Vec<Target>> = BTreeMap::new();
+    for p in crate::plan::actions::actions(cfg, 1) {
+        if let crate::plan::actions::Action::Sight {
+            station, target, ..
+        } = p.action
+        {
+            let at = view.entry(station).or_default();
+            if !at.contains(&target) {
+                at.push(target);
+            }
+        }
+    }
+    view
+}
+
 /// Where a theodolite stands and what it is set on.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Aim {
@@ -298,6 +316,8 @@ pub struct Controller {
     mirror_m_as: [f64; 2],
     c1_squareness_as: f64,
     aims: BTreeMap<String, Aim>,
+    /// What is in view from each station: the targets the procedure sights from it.
+    in_view: BTreeMap<StationId, Vec<Target>>,
     resume_rate: f64,
     endpoints: Value,
 }
@@ -318,6 +338,7 @@ impl Controller {
             mirror_m_as: cfg.fixtures.mirror_m_as,
             c1_squareness_as: cfg.fixtures.c1_squareness_as,
             aims: BTreeMap::new(),
+            in_view: in_view(cfg),
             resume_rate: 1.0,
             endpoints,
         }
@@ -449,6 +470,15 @@ impl Controller {
                     let errors = w.set_up(theodolite, *station, false);
                     let sighting = target.map(|tg| w.sighting(*station, tg));
                     apply_set_up(&t, &errors, sighting);
+                    let others = self
+                        .in_view
+                        .get(station)
+                        .into_iter()
+                        .flatten()
+                        .filter(|&&tg| Some(tg) != *target)
+                        .map(|&tg| w.sighting(*station, tg))
+                        .collect();
+                    t.with(|d| d.set_scene(others));
                 }
                 self.aims.insert(
                     theodolite.clone(),
@@ -669,9 +699,21 @@ impl Controller {
         let mut w = self.world();
         w.set_truth(&self.truth, mirror, square);
         for (name, aim) in &self.aims {
-            if let (Ok(t), Some(target)) = (self.theodolite(name), aim.target) {
-                let s = w.sighting(aim.station, target);
-                t.with(|d| d.set_target_keep_pointing(Some(s)));
+            if let Ok(t) = self.theodolite(name) {
+                let view: Vec<_> = aim
+                    .target
+                    .into_iter()
+                    .chain(
+                        self.in_view
+                            .get(&aim.station)
+                            .into_iter()
+                            .flatten()
+                            .copied()
+                            .filter(|&tg| Some(tg) != aim.target),
+                    )
+                    .map(|tg| w.sighting(aim.station, tg))
+                    .collect();
+                t.with(|d| d.set_view_keep_pointing(view));
             }
         }
         Ok(())

@@ -117,6 +117,9 @@ pub struct Device {
     cfg: TheodoliteConfig,
     shafts: ShaftState,
     target: Option<Sighting>,
+    /// The other targets in view from where the instrument stands: positioning the telescope
+    /// onto one of them (within the capture radius) sets it on that target.
+    scene: Vec<Sighting>,
     rng: ChaCha8Rng,
     pointing: (f64, f64),
     precision: u8,
@@ -172,6 +175,7 @@ impl Device {
             cfg,
             shafts,
             target: None,
+            scene: Vec::new(),
             rng,
             pointing: (0.0, PI / 2.0),
             precision: 15,
@@ -218,6 +222,49 @@ impl Device {
         let face = self.face();
         if let Some((hz, v)) = self.ideal(face) {
             self.pointing = (hz, v);
+        }
+    }
+
+    /// The other targets in view from the instrument's station (all but the one it is set on),
+    /// as the operator's set-up leaves it: the run can turn the telescope from one to another.
+    pub fn set_scene(&mut self, scene: Vec<Sighting>) {
+        self.scene = scene;
+    }
+
+    /// Everything in view changes while the telescope stays where it points (the bench truth
+    /// changed under it); the telescope is then on whichever target is nearest its pointing.
+    pub fn set_view_keep_pointing(&mut self, view: Vec<Sighting>) {
+        let mut view = view.into_iter();
+        self.target = view.next();
+        self.scene = view.collect();
+        self.lock_on_nearest(f64::INFINITY);
+    }
+
+    /// Take as the target the one in view whose image (in the current face) is nearest the
+    /// pointing, if it lies within `radius`; the others stay in the scene.
+    fn lock_on_nearest(&mut self, radius: f64) {
+        let face = self.face();
+        let q = self.shafts.snapshot();
+        let off = |s: &Sighting| {
+            s.direction(&q)
+                .and_then(|d| observe(&d, face, &self.cfg.errors, self.w()))
+                .map_or(f64::INFINITY, |on| separation(on, self.pointing))
+        };
+        let here = self.target.as_ref().map_or(f64::INFINITY, off);
+        let best = self
+            .scene
+            .iter()
+            .enumerate()
+            .map(|(k, s)| (k, off(s)))
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((k, d)) = best
+            && d < here
+            && d <= radius
+        {
+            let next = self.scene.swap_remove(k);
+            if let Some(old) = self.target.replace(next) {
+                self.scene.push(old);
+            }
         }
     }
 
@@ -472,6 +519,7 @@ impl Device {
             return (rc::AUT_TIMEOUT, start + secs(limit));
         }
         self.pointing = (hz.rem_euclid(TAU), v.rem_euclid(TAU));
+        self.lock_on_nearest(self.cfg.capture_radius);
         (0, start + secs(travel + self.cfg.settle_time))
     }
 
@@ -861,5 +909,51 @@ mod tests {
         d.target = Some(far);
         let r = d.measure(Duration::ZERO);
         assert!((r.hz - PI / 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn positioning_onto_another_target_in_view_reads_that_target() {
+        let mut d = device(quiet());
+        let a = Vector3::new(0.0, 1.0, 0.0);
+        let b = Vector3::new(1.0, 0.0, 0.01);
+        d.set_target(Some(Sighting::fixed(a)));
+        d.set_scene(vec![Sighting::fixed(b)]);
+        let on_a = d.measure(Duration::ZERO);
+        // Turned near B (0.1° off, inside the capture radius): the cross is set on B.
+        let mut alone = device(quiet());
+        alone.set_target(Some(Sighting::fixed(b)));
+        let Reading {
+            hz: hz_b, v: v_b, ..
+        } = alone.measure(Duration::ZERO);
+        d.position(hz_b + 0.1f64.to_radians(), v_b, Duration::ZERO);
+        let on_b = d.measure(Duration::ZERO);
+        assert!(
+            separation((on_b.hz, on_b.v), (hz_b, v_b)) < 1e-9,
+            "{on_b:?}"
+        );
+        // A face change now goes to B's face-II image, and back onto A reads A again.
+        let (_, _, done) = d.execute_aut(
+            rpc::AUT_CHANGE_FACE,
+            &["1".into(), "0".into()],
+            Duration::ZERO,
+        );
+        assert!(done > Duration::ZERO);
+        assert_eq!(d.face(), Face::II);
+        let (_, _, done) = d.execute_aut(
+            rpc::AUT_CHANGE_FACE,
+            &["1".into(), "0".into()],
+            Duration::ZERO,
+        );
+        assert!(done > Duration::ZERO);
+        d.position(on_a.hz, on_a.v, Duration::ZERO);
+        let again = d.measure(Duration::ZERO);
+        assert!(
+            separation((again.hz, again.v), (on_a.hz, on_a.v)) < 1e-9,
+            "{again:?}"
+        );
+        // Turned where nothing is in view, the circles read the pointing.
+        d.position(on_a.hz + 0.3, on_a.v, Duration::ZERO);
+        let none = d.measure(Duration::ZERO);
+        assert!((none.hz - (on_a.hz + 0.3)).abs() < 1e-9, "{none:?}");
     }
 }

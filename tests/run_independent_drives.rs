@@ -1,0 +1,286 @@
+//! A whole `shaftcal run` with `backend = "hardware"` against drives that are not the project's
+//! own: three CiA 402 drives built on python-canopen (`tests/python/canopen_drives.py`) behind
+//! an SLCAN adapter on a pseudo-terminal. The theodolites are the simulated ones of
+//! `shaftcal sim serve --can none`, which see the shaft angles the Python drives report, and the
+//! operator is this test: it answers every console prompt the way a person at the bench would
+//! (sets the instrument up with the control command `point`, adjusts the INS with `set_truth`).
+//!
+//! The run must complete and pass, asking once per set-up (as `shaftcal plan` counts) and never
+//! once per reading. The test needs `python3` with `canopen` and `python-can`, so it is
+//! `#[ignore]`d for machines without them; `.ci/run` runs it.
+
+mod python_support;
+mod sim_support;
+
+use std::io::{BufRead, BufReader, Write};
+use std::os::unix::net::UnixStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use serde_json::{Value, json};
+use shaftcal::procedure::bench::{StationId, Target};
+use sim_support::{SimServe, lines_of, next_json};
+
+/// A bound on the whole run, far above what it takes, so a hang fails instead of blocking CI.
+const RUN_BOUND: Duration = Duration::from_secs(900);
+
+fn manifest() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The Python drives, on their SLCAN pseudo-terminal.
+struct Drives {
+    child: Child,
+    slcan: String,
+    _lines: mpsc::Receiver<String>,
+}
+
+impl Drives {
+    fn start(shafts_socket: &Path) -> Drives {
+        let mut child = Command::new("python3")
+            .arg(manifest().join("tests/python/canopen_drives.py"))
+            .args([
+                "--bus",
+                "slcan-pty",
+                "--time-scale",
+                "50",
+                "--shafts-socket",
+            ])
+            .arg(shafts_socket)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("python3 starts");
+        let lines = lines_of(child.stdout.take().unwrap());
+        let first = next_json(&lines, "canopen_drives.py");
+        let slcan = first["slcan"].as_str().expect("the SLCAN pty").to_string();
+        Drives {
+            child,
+            slcan,
+            _lines: lines,
+        }
+    }
+}
+
+impl Drop for Drives {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// A client of `sim serve`'s control socket (one of several: the drives hold another).
+struct Control {
+    wr: UnixStream,
+    rd: BufReader<UnixStream>,
+    next_id: u64,
+}
+
+impl Control {
+    fn connect(path: &Path) -> Control {
+        let wr = UnixStream::connect(path).expect("the control socket");
+        let rd = BufReader::new(wr.try_clone().unwrap());
+        Control { wr, rd, next_id: 0 }
+    }
+
+    fn ok(&mut self, mut c: Value) -> Value {
+        self.next_id += 1;
+        c["id"] = json!(format!("operator-{}", self.next_id));
+        writeln!(self.wr, "{c}").unwrap();
+        let mut line = String::new();
+        self.rd.read_line(&mut line).unwrap();
+        let r: Value = serde_json::from_str(&line).unwrap();
+        assert_eq!(r["id"], c["id"], "{r}");
+        assert_eq!(r["ok"], true, "{c} → {r}");
+        r
+    }
+}
+
+/// The word after `marker` in `msg`, without trailing punctuation.
+fn word_after<'a>(msg: &'a str, marker: &str) -> Option<&'a str> {
+    let rest = &msg[msg.find(marker)? + marker.len()..];
+    let w = rest.split_whitespace().next()?;
+    Some(w.trim_end_matches([',', '.', ')']))
+}
+
+/// The target a prompt names ("… on <its description>").
+fn target_in(msg: &str) -> Target {
+    Target::all()
+        .find(|t| msg.contains(&format!(" on {}", t.describe())))
+        .unwrap_or_else(|| panic!("no target in {msg:?}"))
+}
+
+/// The signed arcseconds after `name ` in the INS prompt (`roll +12.3"`).
+fn arcsec_after(msg: &str, name: &str) -> f64 {
+    word_after(msg, &format!("{name} "))
+        .and_then(|w| w.trim_end_matches(['"', ',']).parse().ok())
+        .unwrap_or_else(|| panic!("no {name} in {msg:?}"))
+}
+
+/// What a person at the bench does for one prompt, on the simulated instruments.
+fn do_task(ctl: &mut Control, msg: &str) {
+    let task = msg
+        .split_once("operator task ")
+        .and_then(|(_, t)| t.split_once(": "))
+        .map_or(msg, |(_, t)| t);
+    if task.starts_with("set up ") || task.starts_with("point ") || task.starts_with("re-level ") {
+        let name = task
+            .split_whitespace()
+            .nth(if task.starts_with("set up ") { 2 } else { 1 });
+        let station: StationId = serde_json::from_value(json!(
+            word_after(task, "at station ").unwrap_or_else(|| panic!("no station in {msg:?}"))
+        ))
+        .unwrap();
+        ctl.ok(json!({
+            "cmd": "point",
+            "theodolite": name.unwrap(),
+            "station": station,
+            "target": target_in(task),
+        }));
+    } else if task.starts_with("adjust the INS case") {
+        let truth = ctl.ok(json!({"cmd": "truth"}));
+        let mut xi: Vec<f64> =
+            serde_json::from_value(truth["truth"]["ins_misalignment_as"].clone()).unwrap();
+        for (x, name) in xi.iter_mut().zip(["roll", "pitch", "heading"]) {
+            *x += arcsec_after(task, name);
+        }
+        ctl.ok(json!({"cmd": "set_truth", "truth": {"ins_misalignment_as": xi}}));
+    } else {
+        panic!("a prompt this operator does not know: {msg:?}");
+    }
+}
+
+/// The hardware configuration of this bench: the default unit, its theodolites on the
+/// simulator's pseudo-terminals, its drives behind the Python SLCAN adapter.
+fn hardware_config(dir: &Path, theodolites: &Value, slcan: &str) -> PathBuf {
+    use toml::Value as T;
+    let mut doc: toml::Table = toml::from_str(
+        &std::fs::read_to_string(manifest().join("bench-configs/default.toml")).unwrap(),
+    )
+    .unwrap();
+    doc.insert("backend".into(), T::from("hardware"));
+    let table = |doc: &mut toml::Table, key: &str| -> toml::Table {
+        doc.get(key).and_then(T::as_table).cloned().unwrap()
+    };
+    let mut instruments = table(&mut doc, "theodolites");
+    for (name, path) in theodolites.as_object().unwrap() {
+        let t = instruments.get_mut(name).and_then(T::as_table_mut).unwrap();
+        t.insert("port".into(), T::from(path.as_str().unwrap()));
+    }
+    doc.insert("theodolites".into(), T::Table(instruments));
+    let mut can = table(&mut doc, "can");
+    can.insert("transport".into(), T::from("slcan"));
+    can.insert("port".into(), T::from(slcan));
+    doc.insert("can".into(), T::Table(can));
+    let path = dir.join("hardware.toml");
+    std::fs::write(&path, toml::to_string(&doc).unwrap()).unwrap();
+    path
+}
+
+#[test]
+#[ignore = "needs python3 with canopen and python-can (pip install canopen python-can); .ci/run runs it"]
+fn a_hardware_run_against_python_canopen_drives_asks_once_per_set_up_and_passes() {
+    python_support::require_python_module("canopen", "canopen");
+    python_support::require_python_module("can", "python-can");
+    let tmp = tempfile::tempdir().unwrap();
+    let socket = tmp.path().join("control.sock");
+    let default_cfg = manifest().join("bench-configs/default.toml");
+    let sim = SimServe::start(
+        &[
+            default_cfg.to_str().unwrap(),
+            "--can",
+            "none",
+            "--control-socket",
+            socket.to_str().unwrap(),
+        ],
+        false,
+    );
+    assert_eq!(sim.endpoints["can"], json!({"external": true}));
+    let drives = Drives::start(&socket);
+    let cfg = hardware_config(tmp.path(), &sim.endpoints["theodolites"], &drives.slcan);
+    let out = tmp.path().join("runs");
+
+    let mut run = Command::new(env!("CARGO_BIN_EXE_shaftcal"))
+        .arg("run")
+        .arg(&cfg)
+        .args(["--quiet", "--out"])
+        .arg(&out)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stdout = lines_of(run.stdout.take().unwrap());
+    let stderr = lines_of(run.stderr.take().unwrap());
+    let mut answers = run.stdin.take().unwrap();
+    let mut ctl = Control::connect(&socket);
+    let mut prompts = Vec::new();
+    let mut console = Vec::new();
+    let end = Instant::now() + RUN_BOUND;
+    loop {
+        match stderr.recv_timeout(Duration::from_millis(200)) {
+            Ok(line) => {
+                if let Some(msg) = line.strip_prefix(">>> ") {
+                    do_task(&mut ctl, msg);
+                    prompts.push(msg.to_string());
+                    writeln!(answers,).unwrap();
+                    answers.flush().unwrap();
+                }
+                console.push(line);
+            }
+            Err(mpsc::RecvTimeoutError::Disconnected) => break,
+            Err(mpsc::RecvTimeoutError::Timeout) => {}
+        }
+        if Instant::now() > end {
+            let _ = run.kill();
+            panic!("the run did not end within {RUN_BOUND:?}: {console:#?}");
+        }
+    }
+    let status = run.wait().unwrap();
+    let stdout: Vec<String> = stdout.try_iter().collect();
+    assert_eq!(
+        status.code(),
+        Some(0),
+        "stdout {stdout:#?}\nconsole {console:#?}"
+    );
+
+    // One prompt per operator task, numbered "k of N" with N what `shaftcal plan` counts.
+    let plan = Command::new(env!("CARGO_BIN_EXE_shaftcal"))
+        .args(["plan", "--json"])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    let plan: Value = serde_json::from_slice(&plan.stdout).unwrap();
+    let n = plan["plan"]["operator_prompts"].as_u64().unwrap();
+    assert_eq!(prompts.len() as u64, n, "{prompts:#?}");
+    for (k, p) in prompts.iter().enumerate() {
+        assert!(
+            p.contains(&format!("operator task {} of {n}: ", k + 1)),
+            "{p}"
+        );
+    }
+    let set_ups = prompts.iter().filter(|p| p.contains(": set up ")).count();
+    assert_eq!(set_ups, plan["plan"]["setups"].as_array().unwrap().len());
+    eprintln!(
+        "{} prompts, {set_ups} of them set-ups, for {} steps",
+        prompts.len(),
+        plan["plan"]["steps"].as_array().map_or(0, Vec::len)
+    );
+
+    // The run completed and the unit passed: the readings followed the Python drives' shafts.
+    let dir = stdout
+        .iter()
+        .find_map(|l| l.trim().strip_prefix("run folder: "))
+        .map(PathBuf::from)
+        .unwrap_or_else(|| panic!("no run folder in {stdout:#?}"));
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["verdict"], "PASS", "{}", report["header"]);
+    let doctor = shaftcal::record::doctor(dir.join("run.mcap")).unwrap();
+    assert!(doctor.is_healthy(), "{doctor}");
+    drop(drives);
+    assert!(sim.signal("TERM").success());
+}
