@@ -14,7 +14,7 @@ use shaftcal::canopen::master::{FrameDirection, FrameRecord, Master, MasterConfi
 use shaftcal::gimbal::ShaftId;
 use shaftcal::procedure::bench::{BenchError, StopKind};
 use shaftcal::run::guard::{DriveError, DriveGuard};
-use shaftcal::run::link::LinkWatch;
+use shaftcal::run::link::{DriveStop, InMotion, LinkLost, LinkWatch};
 use shaftcal_sim::bench::ShaftState;
 use shaftcal_sim::canopen::drive::PowerState;
 use shaftcal_sim::canopen::{BusConfig, DriveControl, Fault};
@@ -48,8 +48,16 @@ async fn power(d: &DriveControl, node: u8) -> PowerState {
 fn links(r: &Rig) -> LinkWatch {
     LinkWatch::new(
         &r.master,
-        r.guard.nodes().iter().map(|(_, n, id)| (n.as_str(), *id)),
+        r.guard.nodes().iter().map(|(shaft, _, id)| (*shaft, *id)),
     )
+}
+
+/// The lost link a drive stop must be.
+fn link_lost(stop: DriveStop) -> LinkLost {
+    match stop {
+        DriveStop::Link(l) => l,
+        other => panic!("not a lost link: {other:?}"),
+    }
 }
 
 /// Frames the master sent to `node` (SDO requests 0x600 + node, RPDOs) since the last call.
@@ -122,7 +130,7 @@ async fn a_lost_drive_ends_an_unanswered_prompt_and_the_others_are_quick_stopped
     let lost = tokio::time::timeout(Duration::from_secs(5), async {
         tokio::select! {
             _ = std::future::pending::<()>() => unreachable!(),
-            l = links.lost() => l,
+            l = links.lost() => link_lost(l),
         }
     })
     .await
@@ -162,7 +170,7 @@ async fn a_lost_drive_ends_a_move_of_another_axis() {
     let t0 = tokio::time::Instant::now();
     let r2 = tokio::select! {
         m = r.guard.move_axis(ShaftId::InsAzimuth, 350.0) => Err(m.map(|_| ())),
-        l = links.lost() => Ok(l),
+        l = links.lost() => Ok(link_lost(l)),
     };
     let lost = r2.expect("the link watch ends the move first");
     assert_eq!(lost.axis, "star_pitch");
@@ -172,6 +180,87 @@ async fn a_lost_drive_ends_a_move_of_another_axis() {
         rep.quick_stopped.contains(&"ins_azimuth".to_string()),
         "{rep:?}"
     );
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_drive_faulting_while_it_stands_stops_the_run_wherever_it_is() {
+    let mut r = rig();
+    r.guard.connect(gimbal_config()).await.unwrap();
+    let in_motion = InMotion::default();
+    let mut links = LinkWatch::with_motion(
+        &r.master,
+        r.guard.nodes().iter().map(|(shaft, _, id)| (*shaft, *id)),
+        in_motion.clone(),
+    );
+    let drives = r.drives.clone();
+    tokio::spawn(async move {
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        drives.inject(1, Fault::DriveFault(0x3210)).await;
+    });
+    // The star azimuth moves (marked as moving, as the run's motion marks it) while the INS
+    // azimuth drive, standing, faults: the watch ends the move.
+    let t0 = tokio::time::Instant::now();
+    let stop = {
+        let _moving = in_motion.during(ShaftId::StarAzimuth);
+        tokio::select! {
+            m = r.guard.move_axis(ShaftId::StarAzimuth, 350.0) => panic!("the move ended first: {:?}", m.map(|_| ())),
+            s = links.lost() => s,
+        }
+    };
+    let DriveStop::Fault(f) = &stop else {
+        panic!("not a fault: {stop:?}")
+    };
+    assert_eq!(f.axis, ShaftId::InsAzimuth);
+    assert_eq!(f.emcy.code, 0x3210);
+    assert!(t0.elapsed() < Duration::from_secs(1), "{:?}", t0.elapsed());
+    let e = BenchError::from(stop);
+    assert_eq!(e.kind(), StopKind::DriveFault);
+    // The message names the code's class and says what to do.
+    assert!(e.to_string().contains("EMCY 3210 (voltage)"), "{e}");
+    assert!(e.to_string().contains("holds no torque"), "{e}");
+    let rep = r.guard.teardown().await;
+    assert!(
+        rep.quick_stopped.contains(&"star_azimuth".to_string()),
+        "{rep:?}"
+    );
+    assert_eq!(
+        power(&r.drives, 2).await,
+        PowerState::SwitchOnDisabled,
+        "the moving axis is disabled"
+    );
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_fault_of_the_drive_being_moved_is_left_to_its_move() {
+    let mut r = rig();
+    r.guard.connect(gimbal_config()).await.unwrap();
+    let in_motion = InMotion::default();
+    let mut links = LinkWatch::with_motion(
+        &r.master,
+        r.guard.nodes().iter().map(|(shaft, _, id)| (*shaft, *id)),
+        in_motion.clone(),
+    );
+    // A stall of the pitch drive during its own move: a following-error fault that the gimbal
+    // resets and retries once (the stall outlives the reset, so the retry fails too); the watch
+    // does not pre-empt the move.
+    r.drives.inject(3, Fault::Stall).await;
+    let moved = {
+        let _moving = in_motion.during(ShaftId::StarPitch);
+        tokio::select! {
+            m = r.guard.move_axis(ShaftId::StarPitch, 40.0) => m,
+            s = links.lost() => panic!("the watch took the moving drive's fault: {s:?}"),
+        }
+    };
+    let e = moved.unwrap_err();
+    assert_eq!(e.stop_kind(), StopKind::DriveFault, "{e}");
+    // No EMCY came since: nothing more resolves the watch.
+    assert!(
+        tokio::time::timeout(Duration::from_secs(2), links.lost())
+            .await
+            .is_err(),
+        "the watch fired after the move had reported the fault"
+    );
+    let _ = r.guard.teardown().await;
 }
 
 #[tokio::test(start_paused = true)]

@@ -228,6 +228,19 @@ pub enum AxisError {
         /// Reached.
         reached_deg: f64,
     },
+    /// The drive left Operation Enabled during a move without a fault (a quick stop, a disable
+    /// from elsewhere: another master on the bus, the drive's own enable input or safe torque off).
+    #[error(
+        "{axis}: the drive left Operation Enabled during the move and is in {state} (statusword {statusword:04X}) without a fault: something else stopped it (its enable or safe-torque-off input, an emergency stop, another master on the bus); check the drive's inputs before the next run"
+    )]
+    LeftOperationEnabled {
+        /// Axis.
+        axis: String,
+        /// The state it is in.
+        state: String,
+        /// 0x6041.
+        statusword: u16,
+    },
     /// The heartbeat timed out.
     #[error("{axis}: heartbeat lost")]
     HeartbeatLost {
@@ -313,7 +326,9 @@ impl AxisError {
             AxisError::Pdo(_) | AxisError::NotCia402 { .. } | AxisError::WrongDevice { .. } => {
                 StopKind::ConnectFailed
             }
-            AxisError::Fault { .. } | AxisError::FollowingError { .. } => StopKind::DriveFault,
+            AxisError::Fault { .. }
+            | AxisError::FollowingError { .. }
+            | AxisError::LeftOperationEnabled { .. } => StopKind::DriveFault,
             AxisError::HeartbeatLost { .. } => StopKind::HeartbeatLost,
             AxisError::LinkClosed { .. } => StopKind::CanLinkClosed,
             AxisError::Timeout { .. } => StopKind::DriveTimeout,
@@ -783,10 +798,10 @@ impl Axis {
     async fn abnormal(&self, s: &Sample) -> AxisError {
         match State::decode(s.statusword) {
             Some(State::Fault | State::FaultReactionActive) => self.fault_error().await,
-            _ => AxisError::Timeout {
+            state => AxisError::LeftOperationEnabled {
                 axis: self.cfg.name.clone(),
-                waiting_for: "operation enabled during move",
-                after: Duration::ZERO,
+                state: state.map_or("an unknown state", State::as_str).to_string(),
+                statusword: s.statusword,
             },
         }
     }

@@ -423,7 +423,7 @@ async fn body(
     let result = tokio::select! {
         r = acq.run_all() => r,
         _ = shutdown.recv() => Err(BenchError::Aborted),
-        lost = links.lost() => Err(BenchError::LinkLost { axis: lost.axis, closed: lost.closed }),
+        stop = links.lost() => Err(stop.into()),
     };
     *measurements = std::mem::take(&mut acq.measurements);
     drop(acq);

@@ -8,6 +8,7 @@ use shaftcal_sim::bench::ShaftId;
 use tokio::sync::Mutex;
 
 use super::guard::{DriveError, DriveGuard};
+use super::link::InMotion;
 
 use crate::procedure::bench::BenchError;
 use crate::record::Channel;
@@ -19,38 +20,25 @@ pub struct GimbalMotion {
     drives: Arc<Mutex<DriveGuard>>,
     status: Channel<AxisStatus>,
     transforms: Channel<FrameTransform>,
+    in_motion: InMotion,
     /// Total time of the moves.
     pub motion: Duration,
 }
 
-pub(crate) fn axis_id(shaft: ShaftId) -> ShaftId {
-    match shaft {
-        ShaftId::InsAzimuth => ShaftId::InsAzimuth,
-        ShaftId::StarAzimuth => ShaftId::StarAzimuth,
-        ShaftId::StarPitch => ShaftId::StarPitch,
-    }
-}
-
-pub(crate) fn axis_key(shaft: ShaftId) -> &'static str {
-    match shaft {
-        ShaftId::InsAzimuth => "ins_azimuth",
-        ShaftId::StarAzimuth => "star_azimuth",
-        ShaftId::StarPitch => "star_pitch",
-    }
-}
-
 impl GimbalMotion {
     /// Motion over `drives`, logging each move's status on `status` and the shaft's true and
-    /// commanded frames on `transforms`.
+    /// commanded frames on `transforms`, marking the shaft it moves in `in_motion`.
     pub fn new(
         drives: Arc<Mutex<DriveGuard>>,
         status: Channel<AxisStatus>,
         transforms: Channel<FrameTransform>,
+        in_motion: InMotion,
     ) -> Self {
         Self {
             drives,
             status,
             transforms,
+            in_motion,
             motion: Duration::ZERO,
         }
     }
@@ -58,7 +46,7 @@ impl GimbalMotion {
 
 fn bench_error(shaft: ShaftId, e: DriveError) -> BenchError {
     BenchError::Axis {
-        axis: axis_key(shaft),
+        axis: shaft.as_str(),
         kind: e.stop_kind(),
         source: Box::new(e),
     }
@@ -67,17 +55,19 @@ fn bench_error(shaft: ShaftId, e: DriveError) -> BenchError {
 impl Motion for GimbalMotion {
     async fn move_to(&mut self, shaft: ShaftId, deg: f64) -> Result<f64, BenchError> {
         let mut g = self.drives.lock().await;
+        let moving = self.in_motion.during(shaft);
         let r = g
-            .move_axis(axis_id(shaft), deg)
+            .move_axis(shaft, deg)
             .await
             .map_err(|e| bench_error(shaft, e))?;
+        drop(moving);
         self.motion += r.duration;
         let st = g
             .gimbal()
-            .map(|g| g.axis(axis_id(shaft)).status())
+            .map(|g| g.axis(shaft).status())
             .ok_or_else(|| bench_error(shaft, DriveError::NotConnected))?;
         let _ = self.status.log(&AxisStatus {
-            axis: axis_key(shaft).into(),
+            axis: shaft.as_str().into(),
             actual_deg: r.actual_deg,
             target_deg: Some(r.target_deg),
             velocity_deg_s: None,
@@ -89,7 +79,7 @@ impl Motion for GimbalMotion {
             internal_limit: r.statusword & 0x0800 != 0,
         });
         for (deg, commanded) in [(r.actual_deg, false), (r.target_deg, true)] {
-            if let Some(tf) = FrameTransform::shaft(axis_key(shaft), deg, commanded) {
+            if let Some(tf) = FrameTransform::shaft(shaft.as_str(), deg, commanded) {
                 let _ = self.transforms.log(&tf);
             }
         }

@@ -10,7 +10,7 @@ use tokio::sync::Mutex;
 
 use super::connect::{ConnectError, check_instrument, client_options, open_can};
 use super::guard::{DriveError, DriveGuard, TeardownReport};
-use super::link::LinkWatch;
+use super::link::{InMotion, LinkWatch};
 use super::motion::GimbalMotion;
 use super::progress::console_prompt;
 use super::record::{angle_record, exchange_record, hex};
@@ -37,6 +37,8 @@ pub(crate) struct Session {
     pub(crate) bench: Option<RunBench>,
     drives: Option<Arc<Mutex<DriveGuard>>>,
     master: Option<(Master, MasterTasks)>,
+    /// The shaft being moved (the motion marks it; the drive watch reads it).
+    in_motion: InMotion,
 }
 
 impl Session {
@@ -173,7 +175,10 @@ impl Session {
             _ => None,
         };
         let transforms = recorder.channel()?;
-        let motion = FaultInjection::new(GimbalMotion::new(guard, status, transforms), fault);
+        let motion = FaultInjection::new(
+            GimbalMotion::new(guard, status, transforms, self.in_motion.clone()),
+            fault,
+        );
         let operator = match &self.devices {
             Some(d) => Operator::Simulated {
                 world: d.world.clone(),
@@ -276,11 +281,15 @@ impl Session {
         })
     }
 
-    /// Watch every drive's link.
+    /// Watch every drive's link and faults (a fault of the drive being moved is its move's).
     pub(crate) fn link_watch(&self) -> LinkWatch {
         match (&self.master, &self.drives) {
             (Some((m, _)), Some(g)) => match g.try_lock() {
-                Ok(g) => LinkWatch::new(m, g.nodes().iter().map(|(_, n, id)| (n.as_str(), *id))),
+                Ok(g) => LinkWatch::with_motion(
+                    m,
+                    g.nodes().iter().map(|(shaft, _, id)| (*shaft, *id)),
+                    self.in_motion.clone(),
+                ),
                 Err(_) => LinkWatch::none(),
             },
             _ => LinkWatch::none(),

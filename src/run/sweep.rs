@@ -206,7 +206,7 @@ impl SweepPlan<'_> {
             let (actual, pairs) = tokio::select! {
                 r = step => r?,
                 _ = shutdown.recv() => return Err(BenchError::Aborted),
-                lost = links.lost() => return Err(BenchError::LinkLost { axis: lost.axis, closed: lost.closed }),
+                stop = links.lost() => return Err(stop.into()),
             };
             let mut shafts_deg = [0.0; 3];
             shafts_deg[match self.shaft {
