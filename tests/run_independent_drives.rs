@@ -6,7 +6,8 @@
 //! (sets the instrument up with the control command `point`, adjusts the INS with `set_truth`).
 //!
 //! The run must complete and pass, asking once per set-up (as `shaftcal plan` counts) and never
-//! once per reading. The test needs `python3` with `canopen` and `python-can`, so it is
+//! once per reading; and when every drive faults mid-run it must stop in ERROR with the kind
+//! `drive_fault`, the log readable. The test needs `python3` with `canopen` and `python-can`, so it is
 //! `#[ignore]`d for machines without them; `.ci/run` runs it.
 
 mod python_support;
@@ -62,6 +63,17 @@ impl Drives {
             slcan,
             _lines: lines,
         }
+    }
+}
+
+impl Drives {
+    /// Every drive into Fault (the script's SIGUSR1).
+    fn fault_all(&self) {
+        let ok = Command::new("kill")
+            .args(["-USR1", &self.child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(ok.success());
     }
 }
 
@@ -180,81 +192,143 @@ fn hardware_config(dir: &Path, theodolites: &Value, slcan: &str) -> PathBuf {
     path
 }
 
+/// The bench of these tests: the simulator's theodolites, the Python drives, the hardware
+/// configuration that names them.
+struct HardwareBench {
+    tmp: tempfile::TempDir,
+    sim: SimServe,
+    drives: Drives,
+    socket: PathBuf,
+    cfg: PathBuf,
+}
+
+impl HardwareBench {
+    fn start() -> HardwareBench {
+        python_support::require_python_module("canopen", "canopen");
+        python_support::require_python_module("can", "python-can");
+        let tmp = tempfile::tempdir().unwrap();
+        let socket = tmp.path().join("control.sock");
+        let default_cfg = manifest().join("bench-configs/default.toml");
+        let sim = SimServe::start(
+            &[
+                default_cfg.to_str().unwrap(),
+                "--can",
+                "none",
+                "--control-socket",
+                socket.to_str().unwrap(),
+            ],
+            false,
+        );
+        assert_eq!(sim.endpoints["can"], json!({"external": true}));
+        let drives = Drives::start(&socket);
+        let cfg = hardware_config(tmp.path(), &sim.endpoints["theodolites"], &drives.slcan);
+        HardwareBench {
+            tmp,
+            sim,
+            drives,
+            socket,
+            cfg,
+        }
+    }
+
+    /// `shaftcal run` with this test as the operator; `after_prompt(k, drives)` runs after the
+    /// k-th prompt (1-based) was answered.
+    fn run(&mut self, mut after_prompt: impl FnMut(usize, &Drives)) -> RunOutcome {
+        let mut run = Command::new(env!("CARGO_BIN_EXE_shaftcal"))
+            .arg("run")
+            .arg(&self.cfg)
+            .args(["--quiet", "--out"])
+            .arg(self.tmp.path().join("runs"))
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let stdout = lines_of(run.stdout.take().unwrap());
+        let stderr = lines_of(run.stderr.take().unwrap());
+        let mut answers = run.stdin.take().unwrap();
+        let mut ctl = Control::connect(&self.socket);
+        let mut prompts = Vec::new();
+        let mut console = Vec::new();
+        let end = Instant::now() + RUN_BOUND;
+        loop {
+            match stderr.recv_timeout(Duration::from_millis(200)) {
+                Ok(line) => {
+                    if let Some(msg) = line.strip_prefix(">>> ") {
+                        do_task(&mut ctl, msg);
+                        prompts.push(msg.to_string());
+                        // A run that already stopped reads no more answers.
+                        let _ = writeln!(answers).and_then(|()| answers.flush());
+                        after_prompt(prompts.len(), &self.drives);
+                    }
+                    console.push(line);
+                }
+                Err(mpsc::RecvTimeoutError::Disconnected) => break,
+                Err(mpsc::RecvTimeoutError::Timeout) => {}
+            }
+            if Instant::now() > end {
+                let _ = run.kill();
+                panic!("the run did not end within {RUN_BOUND:?}: {console:#?}");
+            }
+        }
+        let status = run.wait().unwrap();
+        let stdout: Vec<String> = stdout.try_iter().collect();
+        let dir = stdout
+            .iter()
+            .find_map(|l| l.trim().strip_prefix("run folder: "))
+            .map(PathBuf::from)
+            .unwrap_or_else(|| panic!("no run folder in {stdout:#?}\n{console:#?}"));
+        let report: Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap())
+                .unwrap();
+        RunOutcome {
+            code: status.code(),
+            prompts,
+            console,
+            stdout,
+            report,
+            dir,
+        }
+    }
+
+    fn stop(self) {
+        drop(self.drives);
+        assert!(self.sim.signal("TERM").success());
+    }
+}
+
+/// What a run left.
+struct RunOutcome {
+    code: Option<i32>,
+    prompts: Vec<String>,
+    console: Vec<String>,
+    stdout: Vec<String>,
+    report: Value,
+    dir: PathBuf,
+}
+
 #[test]
 #[ignore = "needs python3 with canopen and python-can (pip install canopen python-can); .ci/run runs it"]
 fn a_hardware_run_against_python_canopen_drives_asks_once_per_set_up_and_passes() {
-    python_support::require_python_module("canopen", "canopen");
-    python_support::require_python_module("can", "python-can");
-    let tmp = tempfile::tempdir().unwrap();
-    let socket = tmp.path().join("control.sock");
-    let default_cfg = manifest().join("bench-configs/default.toml");
-    let sim = SimServe::start(
-        &[
-            default_cfg.to_str().unwrap(),
-            "--can",
-            "none",
-            "--control-socket",
-            socket.to_str().unwrap(),
-        ],
-        false,
-    );
-    assert_eq!(sim.endpoints["can"], json!({"external": true}));
-    let drives = Drives::start(&socket);
-    let cfg = hardware_config(tmp.path(), &sim.endpoints["theodolites"], &drives.slcan);
-    let out = tmp.path().join("runs");
-
-    let mut run = Command::new(env!("CARGO_BIN_EXE_shaftcal"))
-        .arg("run")
-        .arg(&cfg)
-        .args(["--quiet", "--out"])
-        .arg(&out)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stdout = lines_of(run.stdout.take().unwrap());
-    let stderr = lines_of(run.stderr.take().unwrap());
-    let mut answers = run.stdin.take().unwrap();
-    let mut ctl = Control::connect(&socket);
-    let mut prompts = Vec::new();
-    let mut console = Vec::new();
-    let end = Instant::now() + RUN_BOUND;
-    loop {
-        match stderr.recv_timeout(Duration::from_millis(200)) {
-            Ok(line) => {
-                if let Some(msg) = line.strip_prefix(">>> ") {
-                    do_task(&mut ctl, msg);
-                    prompts.push(msg.to_string());
-                    writeln!(answers,).unwrap();
-                    answers.flush().unwrap();
-                }
-                console.push(line);
-            }
-            Err(mpsc::RecvTimeoutError::Disconnected) => break,
-            Err(mpsc::RecvTimeoutError::Timeout) => {}
-        }
-        if Instant::now() > end {
-            let _ = run.kill();
-            panic!("the run did not end within {RUN_BOUND:?}: {console:#?}");
-        }
-    }
-    let status = run.wait().unwrap();
-    let stdout: Vec<String> = stdout.try_iter().collect();
+    let mut bench = HardwareBench::start();
+    let run = bench.run(|_, _| {});
     assert_eq!(
-        status.code(),
+        run.code,
         Some(0),
-        "stdout {stdout:#?}\nconsole {console:#?}"
+        "stdout {:#?}\nconsole {:#?}",
+        run.stdout,
+        run.console
     );
 
     // One prompt per operator task, numbered "k of N" with N what `shaftcal plan` counts.
     let plan = Command::new(env!("CARGO_BIN_EXE_shaftcal"))
         .args(["plan", "--json"])
-        .arg(&cfg)
+        .arg(&bench.cfg)
         .output()
         .unwrap();
     let plan: Value = serde_json::from_slice(&plan.stdout).unwrap();
     let n = plan["plan"]["operator_prompts"].as_u64().unwrap();
+    let prompts = &run.prompts;
     assert_eq!(prompts.len() as u64, n, "{prompts:#?}");
     for (k, p) in prompts.iter().enumerate() {
         assert!(
@@ -271,16 +345,53 @@ fn a_hardware_run_against_python_canopen_drives_asks_once_per_set_up_and_passes(
     );
 
     // The run completed and the unit passed: the readings followed the Python drives' shafts.
-    let dir = stdout
-        .iter()
-        .find_map(|l| l.trim().strip_prefix("run folder: "))
-        .map(PathBuf::from)
-        .unwrap_or_else(|| panic!("no run folder in {stdout:#?}"));
-    let report: Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
-    assert_eq!(report["verdict"], "PASS", "{}", report["header"]);
-    let doctor = shaftcal::record::doctor(dir.join("run.mcap")).unwrap();
+    assert_eq!(run.report["verdict"], "PASS", "{}", run.report["header"]);
+    let doctor = shaftcal::record::doctor(run.dir.join("run.mcap")).unwrap();
     assert!(doctor.is_healthy(), "{doctor}");
-    drop(drives);
-    assert!(sim.signal("TERM").success());
+    bench.stop();
+}
+
+#[test]
+#[ignore = "needs python3 with canopen and python-can (pip install canopen python-can); .ci/run runs it"]
+fn every_python_drive_faulting_mid_run_stops_it_in_error_with_the_others_disabled() {
+    let mut bench = HardwareBench::start();
+    // Once the INS alignment is under way (its first set-up answered), every drive faults at
+    // once (SIGUSR1: error code 0x1000 and an EMCY from each).
+    let run = bench.run(|k, drives| {
+        if k == 2 {
+            std::thread::sleep(Duration::from_millis(300));
+            drives.fault_all();
+        }
+    });
+    assert_eq!(
+        run.code,
+        Some(2),
+        "ERROR expected: stdout {:#?}\nconsole {:#?}",
+        run.stdout,
+        run.console
+    );
+    assert_eq!(run.report["verdict"], "ERROR");
+    assert_eq!(
+        run.report["header"]["stop_kind"], "drive_fault",
+        "{}",
+        run.report["header"]
+    );
+    let doctor = shaftcal::record::doctor(run.dir.join("run.mcap")).unwrap();
+    assert!(doctor.is_healthy(), "{doctor}");
+    // The teardown is in the log: the drives that could be were disabled.
+    let events: Vec<String> =
+        shaftcal::record::read_messages(run.dir.join("run.mcap"), "/procedure/event")
+            .unwrap()
+            .into_iter()
+            .filter_map(|m| m.payload["text"].as_str().map(String::from))
+            .collect();
+    assert!(
+        events
+            .iter()
+            .any(|t| t.contains("disabled") || t.contains("teardown problems")),
+        "no teardown record: {events:#?}"
+    );
+    // The run asked nothing more after the fault than the prompt it was at.
+    assert!(run.prompts.len() <= 3, "{:#?}", run.prompts);
+    bench.stop();
 }
