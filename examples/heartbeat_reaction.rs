@@ -45,7 +45,7 @@ async fn trial(hb_timeout: Duration) -> Option<Duration> {
     guard.connect(cfg).await.expect("connect");
     let mut links = LinkWatch::new(
         &master,
-        guard.nodes().iter().map(|(_, n, id)| (n.as_str(), *id)),
+        guard.nodes().iter().map(|(shaft, _, id)| (*shaft, *id)),
     );
     let d = drives.clone();
     tokio::spawn(async move {
