@@ -52,6 +52,19 @@ fn links(r: &Rig) -> LinkWatch {
     )
 }
 
+/// A connected rig and a drive watch that leaves the drive `InMotion` marks to its move.
+async fn connected_with_motion() -> (Rig, InMotion, LinkWatch) {
+    let mut r = rig();
+    r.guard.connect(gimbal_config()).await.unwrap();
+    let in_motion = InMotion::default();
+    let links = LinkWatch::with_motion(
+        &r.master,
+        r.guard.nodes().iter().map(|(shaft, _, id)| (*shaft, *id)),
+        in_motion.clone(),
+    );
+    (r, in_motion, links)
+}
+
 /// The lost link a drive stop must be.
 fn link_lost(stop: DriveStop) -> LinkLost {
     match stop {
@@ -184,14 +197,7 @@ async fn a_lost_drive_ends_a_move_of_another_axis() {
 
 #[tokio::test(start_paused = true)]
 async fn a_drive_faulting_while_it_stands_stops_the_run_wherever_it_is() {
-    let mut r = rig();
-    r.guard.connect(gimbal_config()).await.unwrap();
-    let in_motion = InMotion::default();
-    let mut links = LinkWatch::with_motion(
-        &r.master,
-        r.guard.nodes().iter().map(|(shaft, _, id)| (*shaft, *id)),
-        in_motion.clone(),
-    );
+    let (mut r, in_motion, mut links) = connected_with_motion().await;
     let drives = r.drives.clone();
     tokio::spawn(async move {
         tokio::time::sleep(Duration::from_millis(300)).await;
@@ -232,14 +238,7 @@ async fn a_drive_faulting_while_it_stands_stops_the_run_wherever_it_is() {
 
 #[tokio::test(start_paused = true)]
 async fn a_fault_of_the_drive_being_moved_is_left_to_its_move() {
-    let mut r = rig();
-    r.guard.connect(gimbal_config()).await.unwrap();
-    let in_motion = InMotion::default();
-    let mut links = LinkWatch::with_motion(
-        &r.master,
-        r.guard.nodes().iter().map(|(shaft, _, id)| (*shaft, *id)),
-        in_motion.clone(),
-    );
+    let (mut r, in_motion, mut links) = connected_with_motion().await;
     // A stall of the pitch drive during its own move: a following-error fault that the gimbal
     // resets and retries once (the stall outlives the reset, so the retry fails too); the watch
     // does not pre-empt the move.
