@@ -209,11 +209,7 @@ impl SweepPlan<'_> {
                 stop = links.lost() => return Err(stop.into()),
             };
             let mut shafts_deg = [0.0; 3];
-            shafts_deg[match self.shaft {
-                ShaftId::InsAzimuth => 0,
-                ShaftId::StarAzimuth => 1,
-                ShaftId::StarPitch => 2,
-            }] = actual;
+            shafts_deg[self.shaft.index()] = actual;
             let m = Measurement {
                 step: Step::AdHoc,
                 role: Role::Sweep(k as u32),
