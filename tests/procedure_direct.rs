@@ -3,8 +3,13 @@
 //! deviations agree with the scatter of the estimates.
 
 use shaftcal::config::BenchConfig;
-use shaftcal::procedure::acquire::Acquisition;
+use shaftcal::gimbal::ShaftId;
+use shaftcal::procedure::acquire::{Acquisition, Progress, SetAside, skipped_steps};
+use shaftcal::procedure::bench::{
+    Bench, BenchError, FacePair, InsAlignment, StationId, StepRequest, Target,
+};
 use shaftcal::procedure::evaluate::{Evaluation, evaluate};
+use shaftcal::procedure::measure::{Measurement, Step};
 use shaftcal::procedure::requirements::Verdict;
 use shaftcal::simbench::direct::DirectSim;
 
@@ -126,4 +131,151 @@ fn out_of_spec_unit_fails_on_the_pitch_shaft_tilt() {
         .map(|r| r.id.as_str())
         .collect();
     assert_eq!(failed, vec!["pitch_shaft_tilt"]);
+}
+
+/// The direct simulation, with an operator who answers "repeat" or "skip" instead of the set-up
+/// of the `at`-th sighting (counted from 1 over the whole run).
+struct Answering {
+    inner: DirectSim,
+    sightings: u32,
+    at: std::collections::BTreeMap<u32, StepRequest>,
+}
+
+impl Bench for Answering {
+    async fn sight(
+        &mut self,
+        station: StationId,
+        target: Target,
+        sets: u32,
+    ) -> Result<Vec<FacePair>, BenchError> {
+        self.sightings += 1;
+        if let Some(&r) = self.at.get(&self.sightings) {
+            return Err(BenchError::StepInterrupted(r));
+        }
+        self.inner.sight(station, target, sets).await
+    }
+    async fn move_shaft(&mut self, shaft: ShaftId, deg: f64) -> Result<f64, BenchError> {
+        self.inner.move_shaft(shaft, deg).await
+    }
+    async fn adjust_ins(&mut self, measured: InsAlignment) -> Result<(), BenchError> {
+        self.inner.adjust_ins(measured).await
+    }
+    async fn step_boundary(&mut self, step: &str) -> Result<(), BenchError> {
+        self.inner.step_boundary(step).await
+    }
+}
+
+/// The acquisition with answers at `at`: the kept measurements, what was set aside, and the
+/// progress events.
+fn run_answering(
+    cfg: &BenchConfig,
+    at: &[(u32, StepRequest)],
+) -> (Vec<Measurement>, Vec<SetAside>, Vec<Progress>) {
+    let mut bench = Answering {
+        inner: DirectSim::new(cfg),
+        sightings: 0,
+        at: at.iter().copied().collect(),
+    };
+    let mut events = Vec::new();
+    let mut progress = |p: &Progress, _: Option<&Measurement>| events.push(p.clone());
+    let (ms, aside) = futures::executor::block_on(async {
+        let mut acq = Acquisition::new(&mut bench, cfg, &mut progress);
+        acq.run_all().await.unwrap();
+        (acq.measurements, acq.set_aside)
+    });
+    (ms, aside, events)
+}
+
+#[test]
+fn a_repeated_step_is_measured_again_from_its_start_and_its_first_attempt_set_aside() {
+    let cfg = config("default.toml");
+    let (plain, none, _) = run_answering(&cfg, &[]);
+    assert!(none.is_empty());
+    // The sixth sighting of step 6 (the INS azimuth sweep) is answered "repeat".
+    let k = plain.iter().position(|m| m.step == Step::InsShaft).unwrap() as u32 + 6;
+    let (ms, aside, events) = run_answering(&cfg, &[(k, StepRequest::Repeat)]);
+    assert_eq!(aside.len(), 1);
+    let a = &aside[0];
+    assert_eq!(
+        (a.step, a.attempt, a.request),
+        (Step::InsShaft, 1, StepRequest::Repeat)
+    );
+    assert_eq!(
+        a.measurements.len(),
+        5,
+        "the five sightings before the answer"
+    );
+    assert!(a.measurements.iter().all(|m| m.attempt == 1));
+    // What is kept is the plan's sightings, once each; step 6's are all of attempt 2.
+    assert_eq!(ms.len(), plain.len());
+    for (m, p) in ms.iter().zip(&plain) {
+        assert_eq!((m.step, m.role), (p.step, p.role));
+        let want = if m.step == Step::InsShaft { 2 } else { 1 };
+        assert_eq!(m.attempt, want, "{:?} {:?}", m.step, m.role);
+    }
+    let starts: Vec<_> = events
+        .iter()
+        .filter_map(|p| match p {
+            Progress::StepStart { step, attempt, .. } if *step == Step::InsShaft => Some(*attempt),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(starts, [1, 2]);
+    assert_eq!(evaluate(&cfg, &ms, None).verdict, Verdict::Pass);
+}
+
+#[test]
+fn a_skipped_step_is_recorded_and_what_it_measures_is_not_measured() {
+    let cfg = config("default.toml");
+    let (plain, _, _) = run_answering(&cfg, &[]);
+    let first = |s: Step| plain.iter().position(|m| m.step == s).unwrap() as u32 + 1;
+    // Skip step 7 at its third sighting.
+    let (ms, aside, events) =
+        run_answering(&cfg, &[(first(Step::StarShaft) + 2, StepRequest::Skip)]);
+    assert_eq!(aside.len(), 1);
+    assert_eq!(
+        (aside[0].step, aside[0].request),
+        (Step::StarShaft, StepRequest::Skip)
+    );
+    assert_eq!(aside[0].measurements.len(), 2);
+    assert!(ms.iter().all(|m| m.step != Step::StarShaft));
+    assert_eq!(
+        ms.len(),
+        plain.len() - plain.iter().filter(|m| m.step == Step::StarShaft).count()
+    );
+    assert!(events.iter().any(|p| matches!(
+        p,
+        Progress::SetAside {
+            step: Step::StarShaft,
+            request: StepRequest::Skip,
+            sightings: 2,
+            ..
+        }
+    )));
+    let e = evaluate(&cfg, &ms, None).with_skipped(&skipped_steps(&aside));
+    assert_eq!(e.skipped_steps, [Step::StarShaft]);
+    assert_eq!(
+        e.verdict,
+        Verdict::Error,
+        "a skipped step never passes the unit"
+    );
+    let tilt = e
+        .requirements
+        .iter()
+        .find(|r| r.id == "star_azimuth_shaft_tilt")
+        .unwrap();
+    assert_eq!(tilt.outcome, Verdict::Error);
+    assert!(tilt.detail.contains("skipped step 7"), "{}", tilt.detail);
+    // What the other steps measure is evaluated as usual.
+    let ins = e
+        .requirements
+        .iter()
+        .find(|r| r.id == "ins_shaft_tilt")
+        .unwrap();
+    assert_eq!(ins.outcome, Verdict::Pass);
+    assert!(
+        e.problems
+            .iter()
+            .any(|p| p.contains("skipped by the operator"))
+    );
 }

@@ -810,3 +810,120 @@ fn a_manual_theodolite_is_turned_by_the_operator() {
         assert_eq!(turns, t2_pairs, "{tasks:#?}");
     }
 }
+
+/// The operator answers "repeat" at one prompt and "skip" at another (`[sim.operator]`): the
+/// step of the first starts again and is measured whole as attempt 2, the step of the second is
+/// left out and recorded; what both set aside is in the log and out of the evaluation, the run
+/// ends ERROR (a skipped step's requirements are not measured), and `analyze` of the log gives
+/// the same estimates and verdict.
+#[test]
+fn an_operator_who_repeats_one_step_and_skips_another_is_recorded_and_reanalysed() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("answers.toml");
+    let text = default_config() + "\n[sim.operator]\nrepeat_at = [9]\nskip_at = [30]\n";
+    std::fs::write(&cfg, text).unwrap();
+    let (code, out, dir) = run(&cfg, tmp.path());
+    assert_eq!(code, 2, "{out}");
+    assert_stop_kind(&dir, "completed");
+    let log = dir.join("run.mcap");
+    let events = shaftcal::record::read_messages(&log, "/procedure/event").unwrap();
+    // Each answer follows its prompt; the step each one interrupted, from the step starts.
+    let (mut step, mut repeated, mut skipped) = (String::new(), None, None);
+    let mut answers = Vec::new();
+    for e in &events {
+        let p = &e.payload;
+        let text = p["text"].as_str().unwrap_or_default();
+        match p["kind"].as_str().unwrap() {
+            "step_start" => step = p["step"].as_str().unwrap().to_string(),
+            "answer" => answers.push(text.to_string()),
+            "step_repeated" => {
+                assert_eq!(p["step"], step.as_str(), "{p}");
+                assert_eq!(answers.len(), 9, "repeat answered at task 9: {answers:?}");
+                assert_eq!(p["attempt"], 1);
+                repeated = Some(step.clone());
+            }
+            "step_skipped" => {
+                assert_eq!(p["step"], step.as_str(), "{p}");
+                assert_eq!(answers.len(), 30, "skip answered at task 30: {answers:?}");
+                skipped = Some(step.clone());
+            }
+            _ => {}
+        }
+    }
+    let (repeated, skipped) = (
+        repeated.expect("a step repeated"),
+        skipped.expect("skipped"),
+    );
+    assert_ne!(repeated, skipped);
+    assert_eq!(answers[8], "repeat");
+    assert_eq!(answers[29], "skip");
+    assert_eq!(
+        answers.iter().filter(|a| *a == "done").count(),
+        answers.len() - 2
+    );
+    let restarted = events.iter().any(|e| {
+        e.payload["kind"] == "step_start"
+            && e.payload["step"] == repeated.as_str()
+            && e.payload["attempt"] == 2
+    });
+    assert!(restarted, "{repeated} started again as attempt 2");
+
+    // The log keeps every sighting; the report only those kept.
+    let logged = shaftcal::record::read_messages(&log, "/procedure/measurement").unwrap();
+    let r = report(&dir);
+    let kept = r["measurements"].as_array().unwrap();
+    let set_aside = logged.len() - kept.len();
+    assert!(set_aside > 0, "something was set aside");
+    let title_of = |m: &serde_json::Value| {
+        let key = m["step"].as_str().unwrap().to_string();
+        serde_json::from_value::<shaftcal::procedure::measure::Step>(key.into())
+            .unwrap()
+            .title()
+    };
+    assert!(kept.iter().all(|m| title_of(m) != skipped), "{skipped}");
+    assert!(
+        kept.iter()
+            .filter(|m| title_of(m) == repeated)
+            .all(|m| m["attempt"] == 2)
+    );
+    assert!(
+        logged
+            .iter()
+            .any(|m| title_of(&m.payload) == repeated && m.payload["attempt"] == 1)
+    );
+    assert_eq!(r["verdict"], "ERROR");
+    let e = &r["evaluation"];
+    assert_eq!(e["skipped_steps"].as_array().unwrap().len(), 1, "{e}");
+    let not_measured: Vec<_> = e["requirements"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|q| {
+            q["detail"]
+                .as_str()
+                .unwrap()
+                .contains("the operator skipped step")
+        })
+        .collect();
+    assert!(!not_measured.is_empty(), "{}", e["requirements"]);
+    assert!(not_measured.iter().all(|q| q["outcome"] == "ERROR"));
+    assert_log_healthy_with_measurements(&dir);
+    assert_torn_down(&dir);
+
+    let a = Command::new(bin())
+        .args(["analyze", log.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&a.stdout);
+    assert!(text.contains("identical to the recorded ones"), "{text}");
+    assert!(
+        text.contains(&format!(
+            "{set_aside} sightings of repeated or skipped steps set aside"
+        )),
+        "{text}"
+    );
+    let again = report(&dir.join("analysis"));
+    assert_eq!(again["verdict"], "ERROR");
+    assert_eq!(again["evaluation"]["skipped_steps"], e["skipped_steps"]);
+    assert_eq!(again["evaluation"]["requirements"], e["requirements"]);
+}

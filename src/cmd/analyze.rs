@@ -8,10 +8,10 @@ use anyhow::{Context as _, bail};
 
 use shaftcal::config::BenchConfig;
 use shaftcal::procedure::evaluate::evaluate;
-use shaftcal::procedure::measure::Measurement;
+use shaftcal::procedure::measure::{Measurement, Step};
 use shaftcal::procedure::report::{RunHeader, write_reports};
 use shaftcal::procedure::requirements::Verdict;
-use shaftcal::record::messages::{Estimate, Payload, StopKind};
+use shaftcal::record::messages::{Estimate, EventKind, Payload, ProcedureEvent, StopKind};
 use shaftcal::run::MeasurementRecord;
 
 use super::status;
@@ -30,7 +30,34 @@ pub fn run(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
         )?;
     let cfg: BenchConfig =
         serde_json::from_str(content).context("the recorded configuration cannot be read")?;
-    let records = shaftcal::record::read_typed::<MeasurementRecord>(run, MeasurementRecord::TOPIC)?;
+    let mut records =
+        shaftcal::record::read_typed::<MeasurementRecord>(run, MeasurementRecord::TOPIC)?;
+    // The attempts of steps the operator repeated or skipped: their measurements are in the log
+    // and out of the evaluation, as in the run.
+    let events = match shaftcal::record::read_typed::<ProcedureEvent>(run, ProcedureEvent::TOPIC) {
+        Ok(r) => r.into_iter().map(|m| m.payload).collect(),
+        Err(shaftcal::record::RecordError::NoSuchTopic { .. }) => Vec::new(),
+        Err(e) => return Err(e.into()),
+    };
+    let set_aside: Vec<(&str, u32)> = events
+        .iter()
+        .filter(|e| matches!(e.kind, EventKind::StepRepeated | EventKind::StepSkipped))
+        .map(|e| (e.step.as_str(), e.attempt))
+        .collect();
+    let skipped: Vec<Step> = events
+        .iter()
+        .filter(|e| e.kind == EventKind::StepSkipped)
+        .filter_map(|e| Step::PROCEDURE.into_iter().find(|s| s.title() == e.step))
+        .collect();
+    let before = records.len();
+    records.retain(|r| !set_aside.contains(&(r.payload.0.step.title(), r.payload.0.attempt)));
+    if records.len() < before {
+        writeln!(
+            std::io::stdout().lock(),
+            "{} sightings of repeated or skipped steps set aside, as in the run",
+            before - records.len()
+        )?;
+    }
     // Times from the log: the first and last sighting, and each step's span of sightings.
     let utc = |ns: u64| {
         humantime::format_rfc3339_seconds(
@@ -85,7 +112,7 @@ pub fn run(run: &Path, out: Option<&Path>) -> anyhow::Result<ExitCode> {
             None => StopKind::Completed,
         },
     };
-    let e = evaluate(&cfg, &ms, stopped);
+    let e = evaluate(&cfg, &ms, stopped).with_skipped(&skipped);
 
     // The recorded estimates against the recomputed ones.
     let recorded: Option<Vec<Estimate>> =

@@ -442,6 +442,19 @@ pub struct SimConfig {
     pub instrument: SimInstrument,
     /// A fault to inject during the run (for testing the failure paths).
     pub fault: Option<SimFault>,
+    /// How the simulated operator answers (for testing the repeat and skip paths).
+    pub operator: SimOperator,
+}
+
+/// The simulated operator's answers: by default "done" to every prompt, having done the task.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimOperator {
+    /// Operator tasks, numbered as the prompts count them ("operator task k of N"), that the
+    /// simulated operator answers with "repeat the step" instead of doing them.
+    pub repeat_at: Vec<u32>,
+    /// Operator tasks it answers with "skip the step".
+    pub skip_at: Vec<u32>,
 }
 
 /// A fault the simulated bench injects after a number of moves.
@@ -482,6 +495,7 @@ impl Default for SimConfig {
             truth: SimTruth::default(),
             instrument: SimInstrument::default(),
             fault: None,
+            operator: SimOperator::default(),
         }
     }
 }

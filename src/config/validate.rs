@@ -155,6 +155,27 @@ pub fn values(cfg: &BenchConfig) -> Result<(), Failure> {
             600.0,
             "the 1-sigma of the operator's adjustment in arcsec",
         )?;
+        let o = &s.operator;
+        for (key, tasks) in [("repeat_at", &o.repeat_at), ("skip_at", &o.skip_at)] {
+            for (i, &k) in tasks.iter().enumerate() {
+                int_range(
+                    &format!("sim.operator.{key}.{i}"),
+                    u64::from(k),
+                    1,
+                    100_000,
+                    "an operator task number as the prompts count them, from 1",
+                )?;
+            }
+        }
+        if let Some(i) = o.skip_at.iter().position(|k| o.repeat_at.contains(k)) {
+            return fail(
+                format!("sim.operator.skip_at.{i}"),
+                format!(
+                    "task {} is also in repeat_at: the simulated operator gives one answer per task",
+                    o.skip_at[i]
+                ),
+            );
+        }
         let t = &s.truth;
         for (key, v, hi) in [
             ("ins_misalignment_as", &t.ins_misalignment_as[..], 3600.0),
@@ -588,6 +609,22 @@ mod tests {
                 line.starts_with(&format!("{key} = ")),
                 "[{table}] {key} = {value}: {e} names the line `{line}`"
             );
+        }
+    }
+
+    #[test]
+    fn the_simulated_operators_answers_name_real_tasks_one_answer_each() {
+        let text = |o: &str| format!("{DEFAULT}\n[sim.operator]\n{o}\n");
+        let cfg = BenchConfig::from_toml(&text("repeat_at = [9]\nskip_at = [30, 31]"), "x.toml");
+        assert_eq!(cfg.unwrap().sim.unwrap().operator.skip_at, [30, 31]);
+        for (o, key) in [
+            ("repeat_at = [0]", "sim.operator.repeat_at.0"),
+            ("repeat_at = [3, 5]\nskip_at = [4, 5]", "sim.operator.skip_at.1"),
+        ] {
+            let e = BenchConfig::from_toml(&text(o), "x.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(key), "{o}: {e}");
         }
     }
 

@@ -5,7 +5,7 @@
 use shaftcal_sim::bench::ShaftId;
 use shaftcal_sim::model::rot::rad_to_as;
 
-use super::bench::{Bench, BenchError, InsAlignment, StationId, Target};
+use super::bench::{Bench, BenchError, InsAlignment, StationId, StepRequest, Target};
 use super::evaluate::evaluate;
 use super::measure::{Measurement, Role, Step};
 use super::reduce;
@@ -29,8 +29,22 @@ pub enum Progress {
     StepStart {
         /// The step.
         step: Step,
+        /// The attempt, 1-based (a step the operator repeats starts again as the next).
+        attempt: u32,
         /// Planned sightings.
         positions: u64,
+    },
+    /// The operator asked to repeat or skip the step: what this attempt of it measured is set
+    /// aside (a [`Progress::StepEnd`] follows).
+    SetAside {
+        /// The step.
+        step: Step,
+        /// The attempt set aside.
+        attempt: u32,
+        /// Repeat or skip.
+        request: StepRequest,
+        /// How many sightings were set aside.
+        sightings: usize,
     },
     /// One sighting done.
     Sighted {
@@ -58,14 +72,48 @@ pub fn held_out_pitches_deg() -> Vec<f64> {
     vec![-75.0, -45.0, -15.0, 15.0, 45.0, 75.0]
 }
 
+/// An attempt of a step the operator repeated or skipped, with what it had measured.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SetAside {
+    /// The step.
+    pub step: Step,
+    /// The attempt.
+    pub attempt: u32,
+    /// Repeat or skip.
+    pub request: StepRequest,
+    /// What it had measured (logged as measured; left out of the evaluation).
+    pub measurements: Vec<Measurement>,
+}
+
+/// The steps a run takes, in the order of docs/method/bench-layout.md §3.
+pub fn procedure_steps(cfg: &BenchConfig) -> Vec<Step> {
+    Step::PROCEDURE
+        .into_iter()
+        .filter(|s| *s != Step::PitchReversal || cfg.plan.pitch_reversal)
+        .collect()
+}
+
+/// The steps skipped in `set_aside` (a step repeated and then done is not among them).
+pub fn skipped_steps(set_aside: &[SetAside]) -> Vec<Step> {
+    set_aside
+        .iter()
+        .filter(|a| a.request == StepRequest::Skip)
+        .map(|a| a.step)
+        .collect()
+}
+
 /// The acquisition state: the measurements so far (kept whatever happens, so that an error or
 /// an abort leaves everything measured in the record).
 pub struct Acquisition<'a, B: Bench> {
     bench: &'a mut B,
     cfg: &'a BenchConfig,
     shafts_deg: [f64; 3],
-    /// Every measurement taken, in order.
+    /// The attempt of the step under way.
+    attempt: u32,
+    /// Every measurement taken and kept, in order.
     pub measurements: Vec<Measurement>,
+    /// The attempts of steps the operator repeated or skipped.
+    pub set_aside: Vec<SetAside>,
     on_progress: &'a mut dyn FnMut(&Progress, Option<&Measurement>),
 }
 
@@ -80,7 +128,9 @@ impl<'a, B: Bench> Acquisition<'a, B> {
             bench,
             cfg,
             shafts_deg: [0.0; 3],
+            attempt: 1,
             measurements: Vec::new(),
+            set_aside: Vec::new(),
             on_progress,
         }
     }
@@ -129,6 +179,7 @@ impl<'a, B: Bench> Acquisition<'a, B> {
             target,
             shafts_deg: self.shafts_deg,
             index,
+            attempt: self.attempt,
             pairs,
         };
         (self.on_progress)(
@@ -143,7 +194,15 @@ impl<'a, B: Bench> Acquisition<'a, B> {
     }
 
     async fn begin(&mut self, step: Step, positions: u64) -> Result<(), BenchError> {
-        (self.on_progress)(&Progress::StepStart { step, positions }, None);
+        let attempt = self.attempt;
+        (self.on_progress)(
+            &Progress::StepStart {
+                step,
+                attempt,
+                positions,
+            },
+            None,
+        );
         self.bench.step_boundary(step.title()).await
     }
 
@@ -246,24 +305,15 @@ impl<'a, B: Bench> Acquisition<'a, B> {
         Ok(last.expect("at least one attempt"))
     }
 
-    /// Steps 4 and 5 (or their repeat, V2).
-    pub async fn offsets(&mut self, repeat: bool) -> Result<(), BenchError> {
+    /// The mutual sighting of step 4 (or of its repeat, V2): S1 on P +x and on S2, S2 on C1 +x
+    /// and on S1, the shafts at zero.
+    async fn mutual_sighting(&mut self, step: Step) -> Result<(), BenchError> {
         let sets = self.cfg.plan.sets;
-        let (s4, s5) = if repeat {
-            (Step::Repeat, Step::Repeat)
-        } else {
-            (Step::DeltaH, Step::LevelOffsets)
-        };
-        if !repeat {
-            self.begin(s4, 4).await?;
-        } else {
-            self.begin(s4, 8).await?;
-        }
         self.shafts(0.0, 0.0, 0.0).await?;
-        self.sight(s4, Role::S1OnP, StationId::S1, Target::PPlusX, sets, 0)
+        self.sight(step, Role::S1OnP, StationId::S1, Target::PPlusX, sets, 0)
             .await?;
         self.sight(
-            s4,
+            step,
             Role::S1OnS2,
             StationId::S1,
             Target::Mutual(StationId::S2),
@@ -271,10 +321,10 @@ impl<'a, B: Bench> Acquisition<'a, B> {
             0,
         )
         .await?;
-        self.sight(s4, Role::S2OnC1, StationId::S2, Target::C1PlusX, sets, 0)
+        self.sight(step, Role::S2OnC1, StationId::S2, Target::C1PlusX, sets, 0)
             .await?;
         self.sight(
-            s4,
+            step,
             Role::S2OnS1,
             StationId::S2,
             Target::Mutual(StationId::S1),
@@ -282,19 +332,41 @@ impl<'a, B: Bench> Acquisition<'a, B> {
             0,
         )
         .await?;
-        if !repeat {
-            self.end(s4).await?;
-            self.begin(s5, 4).await?;
+        Ok(())
+    }
+
+    /// The cube-normal elevations of step 5 (or of its repeat, V2).
+    async fn cube_elevations(&mut self, step: Step) -> Result<(), BenchError> {
+        let sets = self.cfg.plan.sets;
+        self.sight(step, Role::ElevC2x, StationId::S3, Target::C2PlusX, sets, 0)
+            .await?;
+        self.sight(step, Role::ElevC2y, StationId::S4, Target::C2PlusY, sets, 0)
+            .await?;
+        self.sight(step, Role::ElevC1x, StationId::S2, Target::C1PlusX, sets, 0)
+            .await?;
+        self.sight(step, Role::ElevC1y, StationId::S5, Target::C1PlusY, sets, 0)
+            .await?;
+        Ok(())
+    }
+
+    /// Step 4, step 5, or both as their repeat (V2).
+    pub async fn offsets(&mut self, step: Step) -> Result<(), BenchError> {
+        match step {
+            Step::DeltaH => {
+                self.begin(step, 4).await?;
+                self.mutual_sighting(step).await?;
+            }
+            Step::LevelOffsets => {
+                self.begin(step, 4).await?;
+                self.cube_elevations(step).await?;
+            }
+            _ => {
+                self.begin(Step::Repeat, 8).await?;
+                self.mutual_sighting(Step::Repeat).await?;
+                self.cube_elevations(Step::Repeat).await?;
+            }
         }
-        self.sight(s5, Role::ElevC2x, StationId::S3, Target::C2PlusX, sets, 0)
-            .await?;
-        self.sight(s5, Role::ElevC2y, StationId::S4, Target::C2PlusY, sets, 0)
-            .await?;
-        self.sight(s5, Role::ElevC1x, StationId::S2, Target::C1PlusX, sets, 0)
-            .await?;
-        self.sight(s5, Role::ElevC1y, StationId::S5, Target::C1PlusY, sets, 0)
-            .await?;
-        self.end(s5).await
+        self.end(step).await
     }
 
     /// Steps 6 and 7: an azimuth shaft swept over a full turn forward and back through its
@@ -430,18 +502,58 @@ impl<'a, B: Bench> Acquisition<'a, B> {
         self.end(Step::ReturnToZero).await
     }
 
+    /// One attempt of `step`.
+    async fn step_once(&mut self, step: Step) -> Result<(), BenchError> {
+        match step {
+            Step::Alignment => self.alignment().await.map(drop),
+            Step::DeltaH | Step::LevelOffsets | Step::Repeat => self.offsets(step).await,
+            Step::InsShaft | Step::StarShaft => self.azimuth_shaft(step).await,
+            Step::PitchShaft | Step::PitchReversal => self.pitch_shaft(step).await,
+            Step::ReturnToZero => self.return_to_zero().await,
+            Step::AdHoc => Ok(()),
+        }
+    }
+
+    /// `step`, again from its start each time the operator answers "repeat", or given up when
+    /// they answer "skip"; what an attempt so ended measured is set aside (and stays in the log).
+    pub async fn step(&mut self, step: Step) -> Result<(), BenchError> {
+        self.attempt = 1;
+        loop {
+            let kept = self.measurements.len();
+            match self.step_once(step).await {
+                Err(BenchError::StepInterrupted(request)) => {
+                    let measurements = self.measurements.split_off(kept);
+                    (self.on_progress)(
+                        &Progress::SetAside {
+                            step,
+                            attempt: self.attempt,
+                            request,
+                            sightings: measurements.len(),
+                        },
+                        None,
+                    );
+                    self.set_aside.push(SetAside {
+                        step,
+                        attempt: self.attempt,
+                        request,
+                        measurements,
+                    });
+                    self.end(step).await?;
+                    if request == StepRequest::Skip {
+                        return Ok(());
+                    }
+                    self.attempt += 1;
+                }
+                r => return r,
+            }
+        }
+    }
+
     /// The whole acquisition, in the order of docs/method/bench-layout.md §3.
     pub async fn run_all(&mut self) -> Result<(), BenchError> {
-        self.alignment().await?;
-        self.offsets(false).await?;
-        self.azimuth_shaft(Step::InsShaft).await?;
-        self.azimuth_shaft(Step::StarShaft).await?;
-        self.pitch_shaft(Step::PitchShaft).await?;
-        if self.cfg.plan.pitch_reversal {
-            self.pitch_shaft(Step::PitchReversal).await?;
+        for step in procedure_steps(self.cfg) {
+            self.step(step).await?;
         }
-        self.return_to_zero().await?;
-        self.offsets(true).await?;
         self.shafts(0.0, 0.0, 0.0).await
     }
 }

@@ -282,6 +282,10 @@ pub enum BenchError {
     /// The operator aborted (Ctrl-C, SIGTERM, SIGHUP or an answer at a prompt).
     #[error("aborted by the operator")]
     Aborted,
+    /// The operator answered a prompt with "repeat the step" or "skip the step": the step under
+    /// way ends here, its measurements set aside (the acquisition handles it; it ends no run).
+    #[error("the operator asked to {} the step", .0.verb())]
+    StepInterrupted(StepRequest),
     /// A drive's link was lost; the run stopped wherever it was.
     #[error(
         "axis {axis}: {}: the run stopped and the other axes were quick-stopped; check the drive's power, its CAN cable and termination",
@@ -313,7 +317,7 @@ impl BenchError {
             BenchError::Theodolite { kind, .. }
             | BenchError::Axis { kind, .. }
             | BenchError::Connect { kind, .. } => *kind,
-            BenchError::Aborted => StopKind::Aborted,
+            BenchError::Aborted | BenchError::StepInterrupted(_) => StopKind::Aborted,
             BenchError::LinkLost { closed: true, .. } => StopKind::CanLinkClosed,
             BenchError::LinkLost { closed: false, .. } => StopKind::HeartbeatLost,
             BenchError::Record(_) => StopKind::LogFailed,
@@ -333,6 +337,26 @@ impl BenchError {
     /// The recorder failed.
     pub fn record(e: impl std::error::Error + Send + Sync + 'static) -> Self {
         BenchError::Record(Box::new(e))
+    }
+}
+
+/// What the operator asked for at a prompt instead of going on with the step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum StepRequest {
+    /// Set aside what the step measured and do it again from its start.
+    Repeat,
+    /// Set aside what the step measured and go on with the next step (recorded; what the step
+    /// measures is then not measured).
+    Skip,
+}
+
+impl StepRequest {
+    /// "repeat", "skip".
+    pub fn verb(self) -> &'static str {
+        match self {
+            StepRequest::Repeat => "repeat",
+            StepRequest::Skip => "skip",
+        }
     }
 }
 

@@ -164,6 +164,7 @@ pub(crate) mod tests {
             target: Target::PTop,
             shafts_deg: [0.0; 3],
             index: 0,
+            attempt: 1,
             pairs: Vec::new(),
         }
     }

@@ -133,6 +133,35 @@ pub struct Evaluation {
     pub risk: RunRisk,
     /// The outlier rule used (robust sigmas).
     pub outlier_sigmas: f64,
+    /// Steps the operator skipped (what they measure is not measured).
+    pub skipped_steps: Vec<Step>,
+}
+
+impl Evaluation {
+    /// The evaluation of a run in which the operator skipped `skipped`: each such step is a
+    /// problem, and every requirement not measured says that steps were skipped (its outcome
+    /// stays ERROR: a unit is never accepted on a step left out).
+    pub fn with_skipped(mut self, skipped: &[Step]) -> Self {
+        if skipped.is_empty() {
+            return self;
+        }
+        let steps = skipped
+            .iter()
+            .map(|s| s.title())
+            .collect::<Vec<_>>()
+            .join("; ");
+        for s in skipped {
+            self.problems
+                .push(format!("step {}: skipped by the operator", s.title()));
+        }
+        for r in &mut self.requirements {
+            if r.measured.is_none() && r.outcome != Verdict::Pass {
+                r.detail = format!("not measured: the operator skipped step {steps}");
+            }
+        }
+        self.skipped_steps = skipped.to_vec();
+        self
+    }
 }
 
 fn offsets_from(
@@ -559,6 +588,7 @@ pub fn evaluate(cfg: &BenchConfig, ms: &[Measurement], stopped: Option<Verdict>)
         verdict,
         risk,
         outlier_sigmas: cfg.plan.outlier_sigmas,
+        skipped_steps: Vec::new(),
     }
 }
 

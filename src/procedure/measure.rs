@@ -116,8 +116,17 @@ pub struct Measurement {
     pub shafts_deg: [f64; 3],
     /// Station index within a sweep (the time regressor of the drift term).
     pub index: u32,
+    /// The attempt of the step it was taken in, 1-based: a step the operator repeats is taken
+    /// again as attempt 2, and what attempt 1 measured is set aside (logged before this field
+    /// was: 1).
+    #[serde(default = "first_attempt")]
+    pub attempt: u32,
     /// The face pairs, radians.
     pub pairs: Vec<FacePair>,
+}
+
+fn first_attempt() -> u32 {
+    1
 }
 
 impl Measurement {

@@ -85,6 +85,13 @@ impl Placements {
         self.manual.iter().any(|m| m == instrument)
     }
 
+    /// `instrument` counts as nowhere: its next sighting asks for its set-up (the operator did
+    /// not set it up as asked, answering "repeat" or "skip" instead).
+    pub fn forget(&mut self, instrument: &str) {
+        self.placed.remove(instrument);
+        self.read.retain(|(i, _), _| i != instrument);
+    }
+
     /// What sighting `target` from `station` with `instrument` needs, the shafts at
     /// `shafts_deg` (β, γ, θ); from then on the instrument counts as there, having read the
     /// target's direction at these shaft angles.

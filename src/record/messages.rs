@@ -499,8 +499,15 @@ pub enum EventKind {
     StepEnd,
     /// The operator was asked something (`text`).
     Prompt,
-    /// The operator answered (`text`).
+    /// The operator answered (`text`: done, repeat or skip).
     Answer,
+    /// The operator asked to repeat the step: what its `attempt` measured is set aside (its
+    /// measurements stay in the log and are left out of the evaluation); the next attempt
+    /// follows.
+    StepRepeated,
+    /// The operator skipped the step: what its `attempt` measured is set aside, and what the
+    /// step measures is not measured.
+    StepSkipped,
     /// The run was aborted.
     Abort,
 }

@@ -33,10 +33,10 @@ use self::record::{hex, log_results, sanitize, to_record_outcome};
 use self::session::Session;
 use self::signals::Shutdown;
 use crate::config::{Backend, BenchConfig, ConfigError};
-use crate::procedure::acquire::{Acquisition, Progress};
-use crate::procedure::bench::{BenchError, StopKind};
+use crate::procedure::acquire::{Acquisition, Progress, skipped_steps};
+use crate::procedure::bench::{BenchError, StepRequest, StopKind};
 use crate::procedure::evaluate::{Evaluation, evaluate};
-use crate::procedure::measure::Measurement;
+use crate::procedure::measure::{Measurement, Step};
 use crate::procedure::report::{LogFile, RunHeader, StepClock, host_name, write_reports};
 use crate::procedure::requirements::Verdict;
 use crate::record::{Recorder, RecorderOptions};
@@ -170,6 +170,7 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
     // The fallible body, then the teardown, whatever the body did.
     let mut session = Session::default();
     let mut measurements: Vec<Measurement> = Vec::new();
+    let mut skipped: Vec<Step> = Vec::new();
     let mut clock = StepClock::default();
     let body = body(
         &cfg,
@@ -179,6 +180,7 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
         &opts,
         &operator_name,
         &mut measurements,
+        &mut skipped,
         &mut clock,
     );
     let result = catch_panics(body).await;
@@ -213,7 +215,7 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
         }
     }
 
-    let evaluation = evaluate(&cfg, &measurements, stopped);
+    let evaluation = evaluate(&cfg, &measurements, stopped).with_skipped(&skipped);
     let step_durations = clock.durations();
     let mut header = RunHeader {
         run_id,
@@ -360,6 +362,7 @@ async fn body(
     opts: &RunOptions,
     operator_name: &str,
     measurements: &mut Vec<Measurement>,
+    skipped: &mut Vec<Step>,
     clock: &mut StepClock,
 ) -> Result<(), BenchError> {
     tokio::select! {
@@ -379,39 +382,69 @@ async fn body(
         .channel_on::<MeasurementRecord>(MeasurementRecord::TOPIC)
         .map_err(BenchError::record)?;
     let mut step_index = 0u32;
+    let mut step_attempt = 1u32;
     let mut on_progress = |p: &Progress, m: Option<&Measurement>| {
         progress.update(p);
         clock.observe(p);
         use crate::record::messages::{EventKind, ProcedureEvent};
+        let event = |kind, step: &str, step_index, attempt, text| ProcedureEvent {
+            kind,
+            step: step.into(),
+            step_index,
+            attempt,
+            text,
+            outcome: None,
+        };
         match p {
-            Progress::StepStart { step, .. } | Progress::StepEnd { step } => {
-                let start = matches!(p, Progress::StepStart { .. });
-                if start {
+            Progress::StepStart { step, attempt, .. } => {
+                if *attempt == 1 {
                     step_index += 1;
                 }
-                let _ = events.log(&ProcedureEvent {
-                    kind: if start {
-                        EventKind::StepStart
-                    } else {
-                        EventKind::StepEnd
-                    },
-                    step: step.title().into(),
+                step_attempt = *attempt;
+                let _ = events.log(&event(
+                    EventKind::StepStart,
+                    step.title(),
                     step_index,
-                    attempt: 1,
-                    text: None,
-                    outcome: None,
-                });
+                    *attempt,
+                    None,
+                ));
+                recorder.flush();
+            }
+            Progress::StepEnd { step } => {
+                let _ = events.log(&event(
+                    EventKind::StepEnd,
+                    step.title(),
+                    step_index,
+                    step_attempt,
+                    None,
+                ));
+                recorder.flush();
+            }
+            Progress::SetAside {
+                step,
+                attempt,
+                request,
+                sightings,
+            } => {
+                let kind = match request {
+                    StepRequest::Repeat => EventKind::StepRepeated,
+                    StepRequest::Skip => EventKind::StepSkipped,
+                };
+                let text = format!(
+                    "the operator answered {}: {sightings} sightings of attempt {attempt} set aside",
+                    request.verb()
+                );
+                let _ = events.log(&event(kind, step.title(), step_index, *attempt, Some(text)));
                 recorder.flush();
             }
             Progress::Note(text) => {
-                let _ = events.log(&ProcedureEvent {
-                    kind: EventKind::Prompt,
-                    step: String::new(),
+                let _ = events.log(&event(
+                    EventKind::Prompt,
+                    "",
                     step_index,
-                    attempt: 1,
-                    text: Some(text.clone()),
-                    outcome: None,
-                });
+                    1,
+                    Some(text.clone()),
+                ));
             }
             Progress::Sighted { .. } => {}
         }
@@ -426,6 +459,7 @@ async fn body(
         stop = links.lost() => Err(stop.into()),
     };
     *measurements = std::mem::take(&mut acq.measurements);
+    *skipped = skipped_steps(&acq.set_aside);
     drop(acq);
     progress.finish();
     result?;

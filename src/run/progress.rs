@@ -7,7 +7,8 @@ use futures::FutureExt as _;
 use futures::future::BoxFuture;
 
 use crate::procedure::acquire::Progress;
-use crate::procedure::bench::BenchError;
+use crate::procedure::bench::{BenchError, StepRequest};
+use crate::simbench::hil::Answer;
 
 /// One line to the operator on standard error. A console that went away (the terminal closed,
 /// SIGHUP, a reader that stopped reading) must not end the run before its teardown: the line is
@@ -17,28 +18,81 @@ pub fn say(line: impl std::fmt::Display) {
     let _ = writeln!(std::io::stderr().lock(), "{line}");
 }
 
-/// Ask the person at the bench on the console; Enter continues, `a` or end of input aborts. The
-/// answer is read on a blocking thread, so the run can cancel the question (a lost drive) at once.
-pub fn console_prompt(msg: String) -> BoxFuture<'static, Result<(), BenchError>> {
+/// The answers a console prompt offers.
+const CHOICES: &str = "[Enter] done, [r] repeat the step, [s] skip the step, [a] abort";
+
+/// An answer typed at the console: `Some(Ok(answer))`, `Some(Err(Aborted))` for abort, `None`
+/// for what is not an answer (asked again).
+pub fn parse_answer(line: &str) -> Option<Result<Answer, BenchError>> {
+    match line.trim().to_ascii_lowercase().as_str() {
+        "" | "d" | "done" => Some(Ok(Answer::Done)),
+        "r" | "repeat" => Some(Ok(Answer::Repeat)),
+        "s" | "skip" => Some(Ok(Answer::Skip)),
+        "a" | "abort" => Some(Err(BenchError::Aborted)),
+        _ => None,
+    }
+}
+
+/// Ask the person at the bench on the console: done, repeat the step, skip the step or abort;
+/// end of input aborts, anything else is asked again. The answer is read on a blocking thread,
+/// so the run can cancel the question (a lost drive) at once.
+pub fn console_prompt(msg: String) -> BoxFuture<'static, Result<Answer, BenchError>> {
     async move {
         tokio::task::spawn_blocking(move || {
             use std::io::{BufRead, Write};
-            let _ = write!(
-                std::io::stderr().lock(),
-                "\n>>> {msg}\n    [Enter] continue, [a] abort: "
-            );
-            let _ = std::io::stderr().flush();
-            let mut line = String::new();
-            match std::io::stdin().lock().read_line(&mut line) {
-                Ok(0) | Err(_) => Err(BenchError::Aborted),
-                Ok(_) if line.trim().eq_ignore_ascii_case("a") => Err(BenchError::Aborted),
-                Ok(_) => Ok(()),
+            let _ = write!(std::io::stderr().lock(), "\n>>> {msg}\n    {CHOICES}: ");
+            loop {
+                let _ = std::io::stderr().flush();
+                let mut line = String::new();
+                match std::io::stdin().lock().read_line(&mut line) {
+                    Ok(0) | Err(_) => return Err(BenchError::Aborted),
+                    Ok(_) => match parse_answer(&line) {
+                        Some(answer) => return answer,
+                        None => {
+                            let _ = write!(
+                                std::io::stderr().lock(),
+                                "    `{}` is not an answer: {CHOICES}: ",
+                                line.trim()
+                            );
+                        }
+                    },
+                }
             }
         })
         .await
         .unwrap_or(Err(BenchError::Aborted))
     }
     .boxed()
+}
+
+/// ", attempt 2" after the first attempt of a step.
+fn again(attempt: u32) -> String {
+    if attempt > 1 {
+        format!(", attempt {attempt}")
+    } else {
+        String::new()
+    }
+}
+
+/// "step 6 INS azimuth shaft: attempt 1 set aside (12 sightings), repeated as the operator asked".
+fn set_aside_line(p: &Progress) -> String {
+    let Progress::SetAside {
+        step,
+        attempt,
+        request,
+        sightings,
+    } = p
+    else {
+        return String::new();
+    };
+    let then = match request {
+        StepRequest::Repeat => "the step starts again",
+        StepRequest::Skip => "the step is skipped",
+    };
+    format!(
+        "step {}: attempt {attempt} set aside ({sightings} sightings) as the operator asked; {then}",
+        step.title()
+    )
 }
 
 /// Progress bars per phase and the current step.
@@ -76,11 +130,17 @@ impl ProgressUi {
         let Some((mp, total, step)) = &self.bars else {
             if self.lines {
                 match p {
-                    Progress::StepStart { step, positions } => say(format_args!(
-                        "step: {} ({positions} sightings)",
-                        step.title()
+                    Progress::StepStart {
+                        step,
+                        attempt,
+                        positions,
+                    } => say(format_args!(
+                        "step: {} ({positions} sightings{})",
+                        step.title(),
+                        again(*attempt)
                     )),
                     Progress::Note(n) => say(format_args!("  {n}")),
+                    Progress::SetAside { .. } => say(format_args!("  {}", set_aside_line(p))),
                     _ => {}
                 }
             }
@@ -88,7 +148,11 @@ impl ProgressUi {
         };
         let mut step = step.lock().unwrap_or_else(PoisonError::into_inner);
         match p {
-            Progress::StepStart { step: s, positions } => {
+            Progress::StepStart {
+                step: s,
+                attempt,
+                positions,
+            } => {
                 let b = mp.add(indicatif::ProgressBar::new(*positions));
                 b.set_style(
                     indicatif::ProgressStyle::with_template(
@@ -98,7 +162,7 @@ impl ProgressUi {
                     .progress_chars("=> "),
                 );
                 b.set_prefix("step");
-                b.set_message(s.title());
+                b.set_message(format!("{}{}", s.title(), again(*attempt)));
                 total.set_message(s.title());
                 *step = Some(b);
             }
@@ -117,6 +181,9 @@ impl ProgressUi {
             Progress::Note(n) => {
                 let _ = mp.println(format!("  {n}"));
             }
+            Progress::SetAside { .. } => {
+                let _ = mp.println(format!("  {}", set_aside_line(p)));
+            }
         }
     }
 
@@ -126,6 +193,31 @@ impl ProgressUi {
                 b.finish_and_clear();
             }
             total.finish_and_clear();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_console_reads_the_four_answers_and_asks_again_for_anything_else() {
+        for (line, want) in [
+            ("\n", Some(Answer::Done)),
+            ("done\n", Some(Answer::Done)),
+            (" R \n", Some(Answer::Repeat)),
+            ("repeat", Some(Answer::Repeat)),
+            ("s\n", Some(Answer::Skip)),
+            ("SKIP\n", Some(Answer::Skip)),
+        ] {
+            assert_eq!(parse_answer(line).map(Result::unwrap), want, "{line:?}");
+        }
+        for line in ["a\n", "abort\n"] {
+            assert!(matches!(parse_answer(line), Some(Err(BenchError::Aborted))));
+        }
+        for line in ["x\n", "yes\n", "rs\n"] {
+            assert!(parse_answer(line).is_none(), "{line:?}");
         }
     }
 }

@@ -18,7 +18,7 @@ use crate::canopen::master::{Master, MasterTasks};
 use crate::config::{Backend, BenchConfig, CanTransport};
 use crate::geocom::{Client, InstrumentInfo, Port};
 use crate::gimbal::ShaftId;
-use crate::procedure::bench::BenchError;
+use crate::procedure::bench::{BenchError, StepRequest};
 use crate::record::{self, Recorder};
 use crate::simbench::devices::{self, SimDevices};
 use crate::simbench::fault::{FaultInjection, PendingFault};
@@ -187,6 +187,7 @@ impl Session {
                     .iter()
                     .map(|(k, v)| (k.clone(), v.theodolite.clone()))
                     .collect(),
+                requests: simulated_requests(cfg),
             },
             None => Operator::Console(Box::new(console_prompt)),
         };
@@ -224,6 +225,14 @@ impl Session {
                     step_index: 0,
                     attempt: 1,
                     text: Some(text),
+                    outcome: None,
+                }),
+                BenchRecord::Answer(answer) => events.log(&record::messages::ProcedureEvent {
+                    kind: record::messages::EventKind::Answer,
+                    step: String::new(),
+                    step_index: 0,
+                    attempt: 1,
+                    text: Some(answer.as_str().to_string()),
                     outcome: None,
                 }),
             };
@@ -327,4 +336,14 @@ impl Session {
             d.stop();
         }
     }
+}
+
+/// The tasks at which the simulated operator answers "repeat" or "skip" (`[sim.operator]`).
+fn simulated_requests(cfg: &BenchConfig) -> BTreeMap<u32, StepRequest> {
+    let Some(o) = cfg.sim.as_ref().map(|s| &s.operator) else {
+        return BTreeMap::new();
+    };
+    let repeat = o.repeat_at.iter().map(|&k| (k, StepRequest::Repeat));
+    let skip = o.skip_at.iter().map(|&k| (k, StepRequest::Skip));
+    repeat.chain(skip).collect()
 }

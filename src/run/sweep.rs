@@ -13,9 +13,10 @@ use super::session::Session;
 use super::signals::Shutdown;
 use super::{RunError, Stop, catch_panics, new_run_folder, write_run_metadata, write_station};
 use crate::config::BenchConfig;
-use crate::procedure::bench::{Bench, BenchError, StationId, StopKind, Target};
+use crate::procedure::bench::{Bench, BenchError, StationId, StepRequest, StopKind, Target};
 use crate::procedure::measure::{Measurement, Role, Step};
 use crate::procedure::requirements::Verdict;
+use crate::record::messages::{EventKind, ProcedureEvent};
 use crate::record::{self, Recorder, RecorderOptions};
 
 /// The target a station autocollimates on in an ad-hoc sweep.
@@ -197,17 +198,45 @@ impl SweepPlan<'_> {
             .as_mut()
             .ok_or_else(|| BenchError::from(ConnectError::Gimbal(DriveError::NotConnected)))?;
         let target = station_target(self.station);
-        for (k, &p) in self.positions.iter().enumerate() {
+        let events = recorder
+            .channel::<ProcedureEvent>()
+            .map_err(BenchError::record)?;
+        // Without its header line: a repeated sweep starts its table again.
+        let table_start = csv.len();
+        let mut attempt = 1u32;
+        let mut k = 0;
+        while let Some(&p) = self.positions.get(k) {
             let step = async {
                 let actual = bench.move_shaft(self.shaft, p).await?;
                 let pairs = bench.sight(self.station, target, 1).await?;
                 Ok::<_, BenchError>((actual, pairs))
             };
-            let (actual, pairs) = tokio::select! {
-                r = step => r?,
+            let r = tokio::select! {
+                r = step => r,
                 _ = shutdown.recv() => return Err(BenchError::Aborted),
                 stop = links.lost() => return Err(stop.into()),
             };
+            // The sweep is one step: "repeat" starts it again (what it measured stays in the log
+            // as its attempt, set aside), "skip" ends it (ABORTED).
+            if let Err(BenchError::StepInterrupted(StepRequest::Repeat)) = r {
+                events
+                    .log(&ProcedureEvent {
+                        kind: EventKind::StepRepeated,
+                        step: Step::AdHoc.title().into(),
+                        step_index: 1,
+                        attempt,
+                        text: Some(format!(
+                            "the operator answered repeat: {k} sightings of attempt {attempt} set aside"
+                        )),
+                        outcome: None,
+                    })
+                    .map_err(BenchError::record)?;
+                csv.truncate(table_start);
+                attempt += 1;
+                k = 0;
+                continue;
+            }
+            let (actual, pairs) = r?;
             let mut shafts_deg = [0.0; 3];
             shafts_deg[self.shaft.index()] = actual;
             let m = Measurement {
@@ -223,6 +252,7 @@ impl SweepPlan<'_> {
                 target,
                 shafts_deg,
                 index: k as u32,
+                attempt,
                 pairs,
             };
             let red = m.reduced();
@@ -236,6 +266,7 @@ impl SweepPlan<'_> {
             );
             meas.log(&MeasurementRecord(m))
                 .map_err(BenchError::record)?;
+            k += 1;
         }
         Ok(())
     }

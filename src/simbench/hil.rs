@@ -14,7 +14,7 @@ use tokio::io::{AsyncRead, AsyncWrite};
 use super::world::World;
 use crate::geocom::{Client, Exchange, Face, InclineMode, OperatorError, TwoFace};
 use crate::procedure::bench::{
-    Bench, BenchError, FacePair, InsAlignment, StationError, StationId, Target,
+    Bench, BenchError, FacePair, InsAlignment, StationError, StationId, StepRequest, Target,
 };
 use crate::procedure::setups::{Placement, Placements};
 
@@ -28,10 +28,51 @@ pub trait Motion {
     ) -> impl Future<Output = Result<f64, BenchError>>;
 }
 
-/// A question to the person at the bench; `Ok` when they confirm, `Err(Aborted)` to stop. The
-/// answer is awaited, so the run can cancel a pending question (a lost drive, a signal).
-pub type Prompt =
-    Box<dyn FnMut(String) -> futures::future::BoxFuture<'static, Result<(), BenchError>> + Send>;
+/// The operator's answer to a prompt (aborting is `Err(BenchError::Aborted)`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Answer {
+    /// Done as asked: the run goes on.
+    Done,
+    /// Repeat the step from its start; what it measured so far is set aside.
+    Repeat,
+    /// Skip the step; what it measured so far is set aside, and the skip is recorded.
+    Skip,
+}
+
+impl Answer {
+    /// The answer as recorded: `done`, `repeat`, `skip`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Answer::Done => "done",
+            Answer::Repeat => "repeat",
+            Answer::Skip => "skip",
+        }
+    }
+
+    /// What the acquisition is asked to do about the step, if anything.
+    fn request(self) -> Option<StepRequest> {
+        match self {
+            Answer::Done => None,
+            Answer::Repeat => Some(StepRequest::Repeat),
+            Answer::Skip => Some(StepRequest::Skip),
+        }
+    }
+}
+
+impl From<StepRequest> for Answer {
+    fn from(r: StepRequest) -> Self {
+        match r {
+            StepRequest::Repeat => Answer::Repeat,
+            StepRequest::Skip => Answer::Skip,
+        }
+    }
+}
+
+/// A question to the person at the bench, answered with an [`Answer`] or `Err(Aborted)` to stop.
+/// The answer is awaited, so the run can cancel a pending question (a lost drive, a signal).
+pub type Prompt = Box<
+    dyn FnMut(String) -> futures::future::BoxFuture<'static, Result<Answer, BenchError>> + Send,
+>;
 
 /// Where the bench sends what it records.
 pub type RecordSink = Box<dyn FnMut(BenchRecord) -> Result<(), BenchError> + Send>;
@@ -44,6 +85,9 @@ pub enum Operator {
         world: Arc<Mutex<World>>,
         /// The simulated instruments by name.
         instruments: BTreeMap<String, SimTheodolite>,
+        /// Operator tasks (numbered as the prompts count them) the simulated operator answers
+        /// with "repeat" or "skip" instead of doing them (`[sim.operator]`).
+        requests: BTreeMap<u32, StepRequest>,
     },
     /// A person at the bench, asked on the console.
     Console(Prompt),
@@ -72,6 +116,8 @@ pub enum BenchRecord {
     },
     /// An operator prompt or action.
     Operator(String),
+    /// The operator's answer to the last prompt.
+    Answer(Answer),
 }
 
 /// The hardware-in-the-loop bench.
@@ -193,14 +239,26 @@ where
         };
         let msg = format!("{}{what}.", self.task_heading());
         (self.record)(BenchRecord::Operator(msg.clone()))?;
-        match &mut self.operator {
-            Operator::Simulated { world, instruments } => {
-                let relevel = matches!(task, Task::Relevel { .. });
-                place_simulated(world, instruments, name, station, target, relevel);
-                Ok(())
-            }
-            Operator::Console(ask) => ask(msg).await,
+        let answer = match &mut self.operator {
+            Operator::Simulated {
+                world,
+                instruments,
+                requests,
+            } => match requests.get(&self.asked) {
+                Some(&r) => r.into(),
+                None => {
+                    let relevel = matches!(task, Task::Relevel { .. });
+                    place_simulated(world, instruments, name, station, target, relevel);
+                    Answer::Done
+                }
+            },
+            Operator::Console(ask) => ask(msg).await?,
+        };
+        if answer != Answer::Done {
+            // Not set up as asked: the step's next sighting with it asks for its set-up again.
+            self.placements.forget(name);
         }
+        answered(&mut self.record, answer)
     }
 
     /// Turn an instrument, still at its station, back onto a target it read there before.
@@ -211,7 +269,9 @@ where
         target: Target,
     ) -> Result<(), BenchError> {
         match &mut self.operator {
-            Operator::Simulated { world, instruments } => {
+            Operator::Simulated {
+                world, instruments, ..
+            } => {
                 // The simulated instrument is turned onto the target's sighting (the set-up,
                 // unchanged, draws nothing).
                 place_simulated(world, instruments, name, station, target, false);
@@ -267,6 +327,15 @@ fn task_heading(asked: &mut u32, planned: Option<u32>, step: &str) -> String {
     }
 }
 
+/// Record the operator's `answer`; an answer other than done interrupts the step.
+fn answered(record: &mut RecordSink, answer: Answer) -> Result<(), BenchError> {
+    record(BenchRecord::Answer(answer))?;
+    match answer.request() {
+        None => Ok(()),
+        Some(r) => Err(BenchError::StepInterrupted(r)),
+    }
+}
+
 /// The person who turns a manual instrument to its other face in a two-face measurement: a task
 /// like the others (counted, recorded, asked on the console or done by the simulated operator).
 struct FaceTurner<'a> {
@@ -277,8 +346,9 @@ struct FaceTurner<'a> {
     step: &'a str,
     instrument: &'a str,
     target: Target,
-    /// The operator aborted at the prompt (the driver only sees an operator error).
-    aborted: bool,
+    /// Why the operator did not turn it (aborted, or asked to repeat or skip the step): the
+    /// driver only sees an operator error.
+    stopped: Option<BenchError>,
 }
 
 impl crate::geocom::Operator for FaceTurner<'_> {
@@ -293,22 +363,31 @@ impl crate::geocom::Operator for FaceTurner<'_> {
             },
             self.target.describe()
         );
-        let failed = |e: BenchError| OperatorError(e.to_string());
-        (self.record)(BenchRecord::Operator(msg.clone())).map_err(failed)?;
-        match self.operator {
-            Operator::Simulated { instruments, .. } => {
-                if let Some(t) = instruments.get(self.instrument) {
-                    t.operator_change_face();
-                }
-                Ok(())
-            }
-            Operator::Console(ask) => match ask(msg).await {
-                Ok(()) => Ok(()),
-                Err(e) => {
-                    self.aborted = matches!(e, BenchError::Aborted);
-                    Err(failed(e))
+        let failed = |e: &BenchError| OperatorError(e.to_string());
+        (self.record)(BenchRecord::Operator(msg.clone())).map_err(|e| failed(&e))?;
+        let answer = match self.operator {
+            Operator::Simulated {
+                instruments,
+                requests,
+                ..
+            } => match requests.get(self.asked) {
+                Some(&r) => Ok(r.into()),
+                None => {
+                    if let Some(t) = instruments.get(self.instrument) {
+                        t.operator_change_face();
+                    }
+                    Ok(Answer::Done)
                 }
             },
+            Operator::Console(ask) => ask(msg).await,
+        };
+        match answer.and_then(|a| answered(self.record, a)) {
+            Ok(()) => Ok(()),
+            Err(e) => {
+                let err = failed(&e);
+                self.stopped = Some(e);
+                Err(err)
+            }
         }
     }
 }
@@ -373,13 +452,17 @@ where
                 step: &self.step,
                 instrument: &name,
                 target,
-                aborted: false,
+                stopped: None,
             };
             let result = client
                 .measure_two_face(InclineMode::Measure, &mut turner)
                 .await;
-            if turner.aborted {
-                return Err(BenchError::Aborted);
+            if let Some(e) = turner.stopped {
+                if matches!(e, BenchError::StepInterrupted(_)) {
+                    self.placements.forget(&name);
+                }
+                self.flush_exchanges(&name)?;
+                return Err(e);
             }
             self.measuring += t0.elapsed();
             self.flush_exchanges(&name)?;
@@ -427,16 +510,22 @@ where
         );
         let msg = format!("{}{msg}", self.task_heading());
         (self.record)(BenchRecord::Operator(msg.clone()))?;
-        match &mut self.operator {
-            Operator::Simulated { world, .. } => {
-                world
-                    .lock()
-                    .unwrap_or_else(PoisonError::into_inner)
-                    .adjust_ins(measured);
-                Ok(())
-            }
-            Operator::Console(ask) => ask(msg).await,
-        }
+        let answer = match &mut self.operator {
+            Operator::Simulated {
+                world, requests, ..
+            } => match requests.get(&self.asked) {
+                Some(&r) => r.into(),
+                None => {
+                    world
+                        .lock()
+                        .unwrap_or_else(PoisonError::into_inner)
+                        .adjust_ins(measured);
+                    Answer::Done
+                }
+            },
+            Operator::Console(ask) => ask(msg).await?,
+        };
+        answered(&mut self.record, answer)
     }
 
     async fn step_boundary(&mut self, step: &str) -> Result<(), BenchError> {
