@@ -321,23 +321,13 @@ fn a_hardware_run_against_python_canopen_drives_asks_once_per_set_up_and_passes(
     );
 
     // One prompt per operator task, numbered "k of N" with N what `shaftcal plan` counts.
-    let plan = Command::new(env!("CARGO_BIN_EXE_shaftcal"))
-        .args(["plan", "--json"])
-        .arg(&bench.cfg)
-        .output()
-        .unwrap();
-    let plan: Value = serde_json::from_slice(&plan.stdout).unwrap();
-    let n = plan["plan"]["operator_prompts"].as_u64().unwrap();
     let prompts = &run.prompts;
-    assert_eq!(prompts.len() as u64, n, "{prompts:#?}");
-    for (k, p) in prompts.iter().enumerate() {
-        assert!(
-            p.contains(&format!("operator task {} of {n}: ", k + 1)),
-            "{p}"
-        );
-    }
-    let set_ups = prompts.iter().filter(|p| p.contains(": set up ")).count();
-    assert_eq!(set_ups, plan["plan"]["setups"].as_array().unwrap().len());
+    let plan = sim_support::assert_prompts_follow_the_plan(
+        env!("CARGO_BIN_EXE_shaftcal"),
+        &bench.cfg,
+        prompts,
+    );
+    let set_ups = plan["plan"]["setups"].as_array().map_or(0, Vec::len);
     eprintln!(
         "{} prompts, {set_ups} of them set-ups, for {} steps",
         prompts.len(),

@@ -8,6 +8,8 @@ use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
+mod sim_support;
+
 fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_shaftcal")
 }
@@ -76,26 +78,11 @@ fn events(dir: &Path) -> Vec<String> {
 /// once per reading), each prompt numbered "k of N" with N what `shaftcal plan` counts, and the
 /// run asked exactly N (the default unit needs the two alignment attempts the plan counts on).
 fn assert_one_prompt_per_operator_task(cfg: &Path, dir: &Path) -> Vec<String> {
-    let plan = Command::new(bin())
-        .args(["plan", "--json"])
-        .arg(cfg)
-        .output()
-        .unwrap();
-    let plan: serde_json::Value = serde_json::from_slice(&plan.stdout).unwrap();
-    let n = plan["plan"]["operator_prompts"].as_u64().unwrap();
     let tasks: Vec<String> = events(dir)
         .into_iter()
         .filter(|t| t.contains("operator task "))
         .collect();
-    assert_eq!(tasks.len() as u64, n, "{tasks:#?}");
-    for (k, t) in tasks.iter().enumerate() {
-        assert!(
-            t.contains(&format!("operator task {} of {n}: ", k + 1)),
-            "{t}"
-        );
-    }
-    let set_ups = tasks.iter().filter(|t| t.contains(": set up ")).count();
-    assert_eq!(set_ups, plan["plan"]["setups"].as_array().unwrap().len());
+    sim_support::assert_prompts_follow_the_plan(bin(), cfg, &tasks);
     tasks
 }
 

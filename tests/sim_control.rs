@@ -379,8 +379,7 @@ fn with_external_drives_the_theodolites_see_the_shafts_they_report() {
         assert_eq!(r["ins_azimuth_deg"], 0.01, "{r}");
         assert_eq!(r["star_pitch_deg"], 0.0, "the others unchanged: {r}");
         let (hz1, _) = mean_angles(&mut g, 8).await;
-        // An autocollimation reading of a mirror turned by 36″ moves by 36″ (twice the angle
-        // on the return beam, halved by the instrument's autocollimation reading).
+        // 0.01° is 36″; an autocollimation reading follows the mirror's angle one to one.
         let moved = (hz1 - hz0).abs();
         assert!((moved - 36.0).abs() < 3.0, "moved {moved}″");
         let shafts = sim.ok(json!({"id": 7, "cmd": "shafts"}));

@@ -619,7 +619,10 @@ mod tests {
         assert_eq!(cfg.unwrap().sim.unwrap().operator.skip_at, [30, 31]);
         for (o, key) in [
             ("repeat_at = [0]", "sim.operator.repeat_at.0"),
-            ("repeat_at = [3, 5]\nskip_at = [4, 5]", "sim.operator.skip_at.1"),
+            (
+                "repeat_at = [3, 5]\nskip_at = [4, 5]",
+                "sim.operator.skip_at.1",
+            ),
         ] {
             let e = BenchConfig::from_toml(&text(o), "x.toml")
                 .unwrap_err()

@@ -270,6 +270,20 @@ pub fn reply(id: &Value, outcome: &Result<Map<String, Value>, ControlError>) -> 
     Value::Object(o)
 }
 
+/// The targets in view from `station` other than the one the instrument is set on.
+fn others_in_view(
+    in_view: &BTreeMap<StationId, Vec<Target>>,
+    station: StationId,
+    target: Option<Target>,
+) -> impl Iterator<Item = Target> + '_ {
+    in_view
+        .get(&station)
+        .into_iter()
+        .flatten()
+        .copied()
+        .filter(move |&tg| Some(tg) != target)
+}
+
 /// What is in view from each station: every target the procedure of `cfg` sights from it
 /// (docs/method/bench-layout.md §1.3), so that the run can turn an instrument from one to another.
 fn in_view(cfg: &BenchConfig) -> BTreeMap<StationId, Vec<Target>> {
@@ -470,13 +484,8 @@ impl Controller {
                     let errors = w.set_up(theodolite, *station, false);
                     let sighting = target.map(|tg| w.sighting(*station, tg));
                     apply_set_up(&t, &errors, sighting);
-                    let others = self
-                        .in_view
-                        .get(station)
-                        .into_iter()
-                        .flatten()
-                        .filter(|&&tg| Some(tg) != *target)
-                        .map(|&tg| w.sighting(*station, tg))
+                    let others = others_in_view(&self.in_view, *station, *target)
+                        .map(|tg| w.sighting(*station, tg))
                         .collect();
                     t.with(|d| d.set_scene(others));
                 }
@@ -703,14 +712,7 @@ impl Controller {
                 let view: Vec<_> = aim
                     .target
                     .into_iter()
-                    .chain(
-                        self.in_view
-                            .get(&aim.station)
-                            .into_iter()
-                            .flatten()
-                            .copied()
-                            .filter(|&tg| Some(tg) != aim.target),
-                    )
+                    .chain(others_in_view(&self.in_view, aim.station, aim.target))
                     .map(|tg| w.sighting(aim.station, tg))
                     .collect();
                 t.with(|d| d.set_view_keep_pointing(view));

@@ -123,3 +123,31 @@ impl SimServe {
         wait_exit(&mut self.child, "sim serve")
     }
 }
+
+/// The operator was asked once per operator task of the plan: as many prompts as
+/// `shaftcal plan` counts (N), numbered "operator task k of N", and one set-up prompt per set-up
+/// it lists. `bin` is the `shaftcal` binary, `prompts` the prompt texts in order. Returns the plan
+/// (`shaftcal plan --json`).
+pub fn assert_prompts_follow_the_plan(
+    bin: &str,
+    cfg: &std::path::Path,
+    prompts: &[String],
+) -> Value {
+    let plan = Command::new(bin)
+        .args(["plan", "--json"])
+        .arg(cfg)
+        .output()
+        .unwrap();
+    let plan: Value = serde_json::from_slice(&plan.stdout).unwrap();
+    let n = plan["plan"]["operator_prompts"].as_u64().unwrap();
+    assert_eq!(prompts.len() as u64, n, "{prompts:#?}");
+    for (k, p) in prompts.iter().enumerate() {
+        assert!(
+            p.contains(&format!("operator task {} of {n}: ", k + 1)),
+            "{p}"
+        );
+    }
+    let set_ups = prompts.iter().filter(|p| p.contains(": set up ")).count();
+    assert_eq!(set_ups, plan["plan"]["setups"].as_array().unwrap().len());
+    plan
+}
