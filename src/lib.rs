@@ -20,6 +20,7 @@ pub mod canopen;
 pub mod config;
 pub mod geocom;
 pub mod gimbal;
+pub mod hil;
 pub mod model_eval;
 pub mod plan;
 pub mod plot;

@@ -184,6 +184,15 @@ fn default_unit_passes_and_its_log_reanalyses_identically() {
     );
     assert_log_healthy_with_measurements(&dir);
     assert_torn_down(&dir);
+    // An instrument left at its station is turned back onto a target it read there by the run
+    // itself (AUT_MakePositioning, RPC 9027), on the simulated bench as on a real one.
+    let positionings =
+        shaftcal::record::read_messages(dir.join("run.mcap"), "/theodolite/exchange")
+            .unwrap()
+            .into_iter()
+            .filter(|m| m.payload["rpc"] == 9027)
+            .count();
+    assert!(positionings > 0, "no GeoCOM positioning in the log");
 
     // Re-analysis from the log alone gives the same estimates and verdict.
     let a = Command::new(bin())

@@ -10,10 +10,10 @@ use tokio::sync::Mutex;
 use super::guard::{DriveError, DriveGuard};
 use super::link::InMotion;
 
+use crate::hil::Motion;
 use crate::procedure::bench::BenchError;
 use crate::record::Channel;
 use crate::record::messages::{AxisStatus, FrameTransform};
-use crate::simbench::hil::Motion;
 
 /// Moves through the guard.
 pub struct GimbalMotion {

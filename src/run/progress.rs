@@ -6,9 +6,9 @@ use std::sync::{Mutex, PoisonError};
 use futures::FutureExt as _;
 use futures::future::BoxFuture;
 
+use crate::hil::{Answer, Operator, Task};
 use crate::procedure::acquire::Progress;
 use crate::procedure::bench::{BenchError, StepRequest};
-use crate::simbench::hil::Answer;
 
 /// One line to the operator on standard error. A console that went away (the terminal closed,
 /// SIGHUP, a reader that stopped reading) must not end the run before its teardown: the line is
@@ -93,6 +93,20 @@ fn set_aside_line(p: &Progress) -> String {
         "step {}: attempt {attempt} set aside ({sightings} sightings) as the operator asked; {then}",
         step.title()
     )
+}
+
+/// The person at the bench, asked on the console ([`console_prompt`]).
+pub struct ConsoleOperator;
+
+impl Operator for ConsoleOperator {
+    fn perform(
+        &mut self,
+        _number: u32,
+        _task: Task<'_>,
+        prompt: String,
+    ) -> BoxFuture<'static, Result<Answer, BenchError>> {
+        console_prompt(prompt)
+    }
 }
 
 /// Progress bars per phase and the current step.

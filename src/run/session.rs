@@ -12,17 +12,18 @@ use super::connect::{ConnectError, check_instrument, client_options, open_can};
 use super::guard::{DriveError, DriveGuard, TeardownReport};
 use super::link::{InMotion, LinkWatch};
 use super::motion::GimbalMotion;
-use super::progress::console_prompt;
+use super::progress::ConsoleOperator;
 use super::record::{angle_record, exchange_record, hex};
 use crate::canopen::master::{Master, MasterTasks};
 use crate::config::{Backend, BenchConfig, CanTransport};
 use crate::geocom::{Client, InstrumentInfo, Port};
 use crate::gimbal::ShaftId;
-use crate::procedure::bench::{BenchError, StepRequest};
+use crate::hil::{BenchRecord, HilBench, Operator};
+use crate::procedure::bench::BenchError;
 use crate::record::{self, Recorder};
 use crate::simbench::devices::{self, SimDevices};
 use crate::simbench::fault::{FaultInjection, PendingFault};
-use crate::simbench::hil::{BenchRecord, HilBench, Operator};
+use crate::simbench::operator::SimOperator;
 
 /// The bench as a run drives it.
 pub(crate) type RunBench = HilBench<Port, FaultInjection<GimbalMotion>>;
@@ -179,17 +180,16 @@ impl Session {
             GimbalMotion::new(guard, status, transforms, self.in_motion.clone()),
             fault,
         );
-        let operator = match &self.devices {
-            Some(d) => Operator::Simulated {
-                world: d.world.clone(),
-                instruments: d
-                    .theodolites
+        let operator: Box<dyn Operator> = match &self.devices {
+            Some(d) => Box::new(SimOperator::new(
+                cfg,
+                d.world.clone(),
+                d.theodolites
                     .iter()
                     .map(|(k, v)| (k.clone(), v.theodolite.clone()))
                     .collect(),
-                requests: simulated_requests(cfg),
-            },
-            None => Operator::Console(Box::new(console_prompt)),
+            )),
+            None => Box::new(ConsoleOperator),
         };
         let exchanges = recorder.channel::<record::messages::TheodoliteExchange>()?;
         let angles = recorder.channel::<record::messages::AngleMeasurement>()?;
@@ -336,14 +336,4 @@ impl Session {
             d.stop();
         }
     }
-}
-
-/// The tasks at which the simulated operator answers "repeat" or "skip" (`[sim.operator]`).
-fn simulated_requests(cfg: &BenchConfig) -> BTreeMap<u32, StepRequest> {
-    let Some(o) = cfg.sim.as_ref().map(|s| &s.operator) else {
-        return BTreeMap::new();
-    };
-    let repeat = o.repeat_at.iter().map(|&k| (k, StepRequest::Repeat));
-    let skip = o.skip_at.iter().map(|&k| (k, StepRequest::Skip));
-    repeat.chain(skip).collect()
 }

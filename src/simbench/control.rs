@@ -16,7 +16,7 @@ use shaftcal_sim::canopen::Fault as DriveFaultKind;
 use shaftcal_sim::geocom::{Fault as TheodoliteFault, ScheduledFault, SimTheodolite, Trigger};
 
 use super::devices::SimDevices;
-use super::world::{World, apply_set_up};
+use super::world::{InView, World, place};
 use crate::config::{BenchConfig, SimTruth};
 use crate::procedure::bench::{StationId, Target};
 
@@ -270,38 +270,6 @@ pub fn reply(id: &Value, outcome: &Result<Map<String, Value>, ControlError>) -> 
     Value::Object(o)
 }
 
-/// The targets in view from `station` other than the one the instrument is set on.
-fn others_in_view(
-    in_view: &BTreeMap<StationId, Vec<Target>>,
-    station: StationId,
-    target: Option<Target>,
-) -> impl Iterator<Item = Target> + '_ {
-    in_view
-        .get(&station)
-        .into_iter()
-        .flatten()
-        .copied()
-        .filter(move |&tg| Some(tg) != target)
-}
-
-/// What is in view from each station: every target the procedure of `cfg` sights from it
-/// (docs/method/bench-layout.md §1.3), so that the run can turn an instrument from one to another.
-fn in_view(cfg: &BenchConfig) -> BTreeMap<StationId, Vec<Target>> {
-    let mut view: BTreeMap<StationId, Vec<Target>> = BTreeMap::new();
-    for p in crate::plan::actions::actions(cfg, 1) {
-        if let crate::plan::actions::Action::Sight {
-            station, target, ..
-        } = p.action
-        {
-            let at = view.entry(station).or_default();
-            if !at.contains(&target) {
-                at.push(target);
-            }
-        }
-    }
-    view
-}
-
 /// Where a theodolite stands and what it is set on.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Aim {
@@ -331,7 +299,7 @@ pub struct Controller {
     c1_squareness_as: f64,
     aims: BTreeMap<String, Aim>,
     /// What is in view from each station: the targets the procedure sights from it.
-    in_view: BTreeMap<StationId, Vec<Target>>,
+    in_view: InView,
     resume_rate: f64,
     endpoints: Value,
 }
@@ -352,7 +320,7 @@ impl Controller {
             mirror_m_as: cfg.fixtures.mirror_m_as,
             c1_squareness_as: cfg.fixtures.c1_squareness_as,
             aims: BTreeMap::new(),
-            in_view: in_view(cfg),
+            in_view: InView::of(cfg),
             resume_rate: 1.0,
             endpoints,
         }
@@ -479,16 +447,15 @@ impl Controller {
                 target,
             } => {
                 let t = self.theodolite(theodolite)?.clone();
-                {
-                    let mut w = self.world();
-                    let errors = w.set_up(theodolite, *station, false);
-                    let sighting = target.map(|tg| w.sighting(*station, tg));
-                    apply_set_up(&t, &errors, sighting);
-                    let others = others_in_view(&self.in_view, *station, *target)
-                        .map(|tg| w.sighting(*station, tg))
-                        .collect();
-                    t.with(|d| d.set_scene(others));
-                }
+                place(
+                    &mut self.world(),
+                    &self.in_view,
+                    &t,
+                    theodolite,
+                    *station,
+                    *target,
+                    false,
+                );
                 self.aims.insert(
                     theodolite.clone(),
                     Aim {
@@ -712,7 +679,7 @@ impl Controller {
                 let view: Vec<_> = aim
                     .target
                     .into_iter()
-                    .chain(others_in_view(&self.in_view, aim.station, aim.target))
+                    .chain(self.in_view.others(aim.station, aim.target))
                     .map(|tg| w.sighting(aim.station, tg))
                     .collect();
                 t.with(|d| d.set_view_keep_pointing(view));

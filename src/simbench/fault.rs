@@ -4,7 +4,7 @@
 
 use shaftcal_sim::bench::ShaftId;
 
-use super::hil::Motion;
+use crate::hil::Motion;
 use crate::procedure::bench::BenchError;
 
 /// The fault to inject.

@@ -1,12 +1,13 @@
-//! The simulated bench for `backend = "sim"`: its world (truth, instruments, the simulated
-//! operator), the direct simulation, and the hardware-in-the-loop simulation over real
-//! protocols.
+//! The simulated bench for `backend = "sim"`: its world (truth, instruments), the simulated
+//! devices that speak the real protocols, the simulated operator, the fault injection, and the
+//! direct simulation. The bench a run drives over the drivers is `crate::hil`, the same for the
+//! simulated and the real devices.
 
 pub mod control;
 pub mod devices;
 pub mod direct;
 pub mod fault;
-pub mod hil;
+pub mod operator;
 pub mod scenario;
 pub mod serve;
 pub mod world;

@@ -193,3 +193,64 @@ fn draw_instrument(sim: &SimConfig, rng: &mut ChaCha8Rng) -> InstrumentErrors {
         ..Default::default()
     }
 }
+
+/// What is in view from each station: every target the procedure of a configuration sights from
+/// it (docs/method/bench-layout.md §1.3), so that the run can turn an instrument from one to
+/// another.
+#[derive(Debug, Clone, Default)]
+pub struct InView(BTreeMap<StationId, Vec<Target>>);
+
+impl InView {
+    /// The targets in view in the procedure of `cfg`.
+    pub fn of(cfg: &BenchConfig) -> Self {
+        let mut view: BTreeMap<StationId, Vec<Target>> = BTreeMap::new();
+        for p in crate::plan::actions::actions(cfg, 1) {
+            if let crate::plan::actions::Action::Sight {
+                station, target, ..
+            } = p.action
+            {
+                let at = view.entry(station).or_default();
+                if !at.contains(&target) {
+                    at.push(target);
+                }
+            }
+        }
+        InView(view)
+    }
+
+    /// The targets in view from `station` other than `target`.
+    pub fn others(
+        &self,
+        station: StationId,
+        target: Option<Target>,
+    ) -> impl Iterator<Item = Target> + '_ {
+        self.0
+            .get(&station)
+            .into_iter()
+            .flatten()
+            .copied()
+            .filter(move |&tg| Some(tg) != target)
+    }
+}
+
+/// Set the simulated instrument `t` (named `name`) up at `station` as an operator leaves it: its
+/// errors there (drawn anew at a new station or when re-levelled), set on `target`, and every
+/// other target in view from the station in its scene (positioning onto one sets it on that one).
+#[allow(clippy::too_many_arguments)] // the set-up as the operator does it
+pub fn place(
+    world: &mut World,
+    view: &InView,
+    t: &SimTheodolite,
+    name: &str,
+    station: StationId,
+    target: Option<Target>,
+    relevel: bool,
+) {
+    let errors = world.set_up(name, station, relevel);
+    apply_set_up(t, &errors, target.map(|tg| world.sighting(station, tg)));
+    let others = view
+        .others(station, target)
+        .map(|tg| world.sighting(station, tg))
+        .collect();
+    t.with(|d| d.set_scene(others));
+}

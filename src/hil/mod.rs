@@ -1,20 +1,21 @@
-//! The hardware-in-the-loop bench: the procedure's [`Bench`] over the real drivers — GeoCOM
-//! clients on serial ports and the CiA 402 gimbal on CAN. With `backend = "sim"` the ports are
-//! the pseudo-terminals of the simulated devices and the operator is simulated; with
-//! `backend = "hardware"` they are the configured ports and the operator answers prompts.
+//! The hardware-in-the-loop bench: the procedure's [`Bench`] over the drivers — GeoCOM clients
+//! on serial ports and the CiA 402 gimbal on CAN — and an [`Operator`] for what a person does.
+//! It is the same for both backends: with `backend = "hardware"` the ports are the configured ones
+//! and the operator answers on the console; with `backend = "sim"` the ports are the simulated
+//! devices' and the operator is simulated (`simbench::operator`).
+
+pub mod operator;
 
 use std::collections::{BTreeMap, HashMap};
 use std::future::Future;
-use std::sync::{Arc, Mutex, PoisonError};
 
 use shaftcal_sim::bench::ShaftId;
-use shaftcal_sim::geocom::SimTheodolite;
 use tokio::io::{AsyncRead, AsyncWrite};
 
-use super::world::World;
+pub use self::operator::{Answer, Operator, Task};
 use crate::geocom::{Client, Exchange, Face, InclineMode, OperatorError, TwoFace};
 use crate::procedure::bench::{
-    Bench, BenchError, FacePair, InsAlignment, StationError, StationId, StepRequest, Target,
+    Bench, BenchError, FacePair, InsAlignment, StationError, StationId, Target,
 };
 use crate::procedure::setups::{Placement, Placements};
 
@@ -28,70 +29,8 @@ pub trait Motion {
     ) -> impl Future<Output = Result<f64, BenchError>>;
 }
 
-/// The operator's answer to a prompt (aborting is `Err(BenchError::Aborted)`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Answer {
-    /// Done as asked: the run goes on.
-    Done,
-    /// Repeat the step from its start; what it measured so far is set aside.
-    Repeat,
-    /// Skip the step; what it measured so far is set aside, and the skip is recorded.
-    Skip,
-}
-
-impl Answer {
-    /// The answer as recorded: `done`, `repeat`, `skip`.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Answer::Done => "done",
-            Answer::Repeat => "repeat",
-            Answer::Skip => "skip",
-        }
-    }
-
-    /// What the acquisition is asked to do about the step, if anything.
-    fn request(self) -> Option<StepRequest> {
-        match self {
-            Answer::Done => None,
-            Answer::Repeat => Some(StepRequest::Repeat),
-            Answer::Skip => Some(StepRequest::Skip),
-        }
-    }
-}
-
-impl From<StepRequest> for Answer {
-    fn from(r: StepRequest) -> Self {
-        match r {
-            StepRequest::Repeat => Answer::Repeat,
-            StepRequest::Skip => Answer::Skip,
-        }
-    }
-}
-
-/// A question to the person at the bench, answered with an [`Answer`] or `Err(Aborted)` to stop.
-/// The answer is awaited, so the run can cancel a pending question (a lost drive, a signal).
-pub type Prompt = Box<
-    dyn FnMut(String) -> futures::future::BoxFuture<'static, Result<Answer, BenchError>> + Send,
->;
-
 /// Where the bench sends what it records.
 pub type RecordSink = Box<dyn FnMut(BenchRecord) -> Result<(), BenchError> + Send>;
-
-/// Who sets the instruments up and adjusts the INS.
-pub enum Operator {
-    /// The simulated operator: places the simulated instruments and adjusts the simulated INS.
-    Simulated {
-        /// The simulated world.
-        world: Arc<Mutex<World>>,
-        /// The simulated instruments by name.
-        instruments: BTreeMap<String, SimTheodolite>,
-        /// Operator tasks (numbered as the prompts count them) the simulated operator answers
-        /// with "repeat" or "skip" instead of doing them (`[sim.operator]`).
-        requests: BTreeMap<u32, StepRequest>,
-    },
-    /// A person at the bench, asked on the console.
-    Console(Prompt),
-}
 
 /// What the bench hands to the recorder as it goes.
 #[derive(Debug, Clone)]
@@ -124,7 +63,7 @@ pub enum BenchRecord {
 pub struct HilBench<T, M> {
     theodolites: BTreeMap<String, Client<T>>,
     stations: BTreeMap<String, String>,
-    operator: Operator,
+    operator: Box<dyn Operator>,
     motion: M,
     record: RecordSink,
     measuring: std::time::Duration,
@@ -141,14 +80,6 @@ pub struct HilBench<T, M> {
     planned: Option<u32>,
 }
 
-/// Something the bench needs the operator for before a sighting.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Task {
-    SetUp,
-    Point,
-    Relevel { set: u32, sets: u32 },
-}
-
 impl<T, M> HilBench<T, M>
 where
     T: AsyncRead + AsyncWrite + Unpin,
@@ -158,7 +89,7 @@ where
     pub fn new(
         theodolites: BTreeMap<String, Client<T>>,
         stations: BTreeMap<String, String>,
-        operator: Operator,
+        operator: Box<dyn Operator>,
         motion: M,
         record: RecordSink,
     ) -> Self {
@@ -211,89 +142,53 @@ where
         &self.motion
     }
 
-    /// Ask the operator for `task` (the simulated operator does it), recorded in the log.
-    async fn perform(
-        &mut self,
-        task: Task,
-        name: &str,
-        station: StationId,
-        target: Target,
-    ) -> Result<(), BenchError> {
-        let what = match task {
-            Task::SetUp => format!(
-                "set up {name} at station {} and set it on {}",
-                station.key(),
-                target.describe()
-            ),
-            Task::Point => format!(
-                "point {name} (at station {}) on {}",
-                station.key(),
-                target.describe()
-            ),
-            Task::Relevel { set, sets } => format!(
-                "re-level {name} at station {} and set it on {} again (set {} of {sets})",
-                station.key(),
-                target.describe(),
-                set + 1
-            ),
-        };
-        let msg = format!("{}{what}.", self.task_heading());
+    /// Ask the operator for `task`, recorded in the log with the answer.
+    async fn perform(&mut self, task: Task<'_>) -> Result<(), BenchError> {
+        let msg = format!("{}{}.", self.task_heading(), describe(task));
         (self.record)(BenchRecord::Operator(msg.clone()))?;
-        let answer = match &mut self.operator {
-            Operator::Simulated {
-                world,
-                instruments,
-                requests,
-            } => match requests.get(&self.asked) {
-                Some(&r) => r.into(),
-                None => {
-                    let relevel = matches!(task, Task::Relevel { .. });
-                    place_simulated(world, instruments, name, station, target, relevel);
-                    Answer::Done
-                }
-            },
-            Operator::Console(ask) => ask(msg).await?,
-        };
-        if answer != Answer::Done {
+        let answer = self.operator.perform(self.asked, task, msg).await?;
+        if let (
+            Answer::Repeat | Answer::Skip,
+            Task::SetUp { instrument, .. }
+            | Task::Point { instrument, .. }
+            | Task::Relevel { instrument, .. },
+        ) = (answer, task)
+        {
             // Not set up as asked: the step's next sighting with it asks for its set-up again.
-            self.placements.forget(name);
+            self.placements.forget(instrument);
         }
         answered(&mut self.record, answer)
     }
 
-    /// Turn an instrument, still at its station, back onto a target it read there before.
+    /// Turn an instrument, still at its station, back onto a target it read there before
+    /// (GeoCOM positioning onto the direction it read).
     async fn repoint(
         &mut self,
         name: &str,
         station: StationId,
         target: Target,
     ) -> Result<(), BenchError> {
-        match &mut self.operator {
-            Operator::Simulated {
-                world, instruments, ..
-            } => {
-                // The simulated instrument is turned onto the target's sighting (the set-up,
-                // unchanged, draws nothing).
-                place_simulated(world, instruments, name, station, target, false);
-                Ok(())
-            }
-            Operator::Console(_) => {
-                let Some(&(hz, v)) = self.directions.get(&(name.to_string(), target)) else {
-                    return self.perform(Task::Point, name, station, target).await;
-                };
-                let client = self.theodolites.get_mut(name).ok_or_else(|| {
-                    BenchError::station(name, station, StationError::NotConnected)
-                })?;
-                let r = client.position(hz, v).await;
-                self.flush_exchanges(name)?;
-                r.map_err(|e| BenchError::Theodolite {
-                    instrument: name.to_string(),
-                    station: station.key(),
-                    kind: e.stop_kind(),
-                    source: Box::new(e),
+        let Some(&(hz, v)) = self.directions.get(&(name.to_string(), target)) else {
+            return self
+                .perform(Task::Point {
+                    instrument: name,
+                    station,
+                    target,
                 })
-            }
-        }
+                .await;
+        };
+        let client = self
+            .theodolites
+            .get_mut(name)
+            .ok_or_else(|| BenchError::station(name, station, StationError::NotConnected))?;
+        let r = client.position(hz, v).await;
+        self.flush_exchanges(name)?;
+        r.map_err(|e| BenchError::Theodolite {
+            instrument: name.to_string(),
+            station: station.key(),
+            kind: e.stop_kind(),
+            source: Box::new(e),
+        })
     }
 
     fn flush_exchanges(&mut self, name: &str) -> Result<(), BenchError> {
@@ -327,6 +222,61 @@ fn task_heading(asked: &mut u32, planned: Option<u32>, step: &str) -> String {
     }
 }
 
+/// What the operator is asked to do, in words.
+fn describe(task: Task<'_>) -> String {
+    use shaftcal_sim::model::rot::rad_to_as;
+    match task {
+        Task::SetUp {
+            instrument,
+            station,
+            target,
+        } => format!(
+            "set up {instrument} at station {} and set it on {}",
+            station.key(),
+            target.describe()
+        ),
+        Task::Point {
+            instrument,
+            station,
+            target,
+        } => format!(
+            "point {instrument} (at station {}) on {}",
+            station.key(),
+            target.describe()
+        ),
+        Task::Relevel {
+            instrument,
+            station,
+            target,
+            set,
+            sets,
+        } => format!(
+            "re-level {instrument} at station {} and set it on {} again (set {} of {sets})",
+            station.key(),
+            target.describe(),
+            set + 1
+        ),
+        Task::TurnFace {
+            instrument,
+            target,
+            face,
+        } => format!(
+            "turn {instrument} to face {} and set it on {} again",
+            match face {
+                Face::I => "I",
+                Face::II => "II",
+            },
+            target.describe()
+        ),
+        Task::AdjustIns(m) => format!(
+            "adjust the INS case by roll {:+.1}\", pitch {:+.1}\", heading {:+.1}\" (take out the measured misalignment)",
+            -rad_to_as(m.roll),
+            -rad_to_as(m.pitch),
+            -rad_to_as(m.heading)
+        ),
+    }
+}
+
 /// Record the operator's `answer`; an answer other than done interrupts the step.
 fn answered(record: &mut RecordSink, answer: Answer) -> Result<(), BenchError> {
     record(BenchRecord::Answer(answer))?;
@@ -337,9 +287,9 @@ fn answered(record: &mut RecordSink, answer: Answer) -> Result<(), BenchError> {
 }
 
 /// The person who turns a manual instrument to its other face in a two-face measurement: a task
-/// like the others (counted, recorded, asked on the console or done by the simulated operator).
+/// like the others (counted, recorded, asked of the operator).
 struct FaceTurner<'a> {
-    operator: &'a mut Operator,
+    operator: &'a mut dyn Operator,
     record: &'a mut RecordSink,
     asked: &'a mut u32,
     planned: Option<u32>,
@@ -353,34 +303,19 @@ struct FaceTurner<'a> {
 
 impl crate::geocom::Operator for FaceTurner<'_> {
     async fn turn_to_face(&mut self, face: Face) -> Result<(), OperatorError> {
+        let task = Task::TurnFace {
+            instrument: self.instrument,
+            target: self.target,
+            face,
+        };
         let msg = format!(
-            "{}turn {} to face {} and set it on {} again.",
+            "{}{}.",
             task_heading(self.asked, self.planned, self.step),
-            self.instrument,
-            match face {
-                Face::I => "I",
-                Face::II => "II",
-            },
-            self.target.describe()
+            describe(task)
         );
         let failed = |e: &BenchError| OperatorError(e.to_string());
         (self.record)(BenchRecord::Operator(msg.clone())).map_err(|e| failed(&e))?;
-        let answer = match self.operator {
-            Operator::Simulated {
-                instruments,
-                requests,
-                ..
-            } => match requests.get(self.asked) {
-                Some(&r) => Ok(r.into()),
-                None => {
-                    if let Some(t) = instruments.get(self.instrument) {
-                        t.operator_change_face();
-                    }
-                    Ok(Answer::Done)
-                }
-            },
-            Operator::Console(ask) => ask(msg).await,
-        };
+        let answer = self.operator.perform(*self.asked, task, msg).await;
         match answer.and_then(|a| answered(self.record, a)) {
             Ok(()) => Ok(()),
             Err(e) => {
@@ -389,23 +324,6 @@ impl crate::geocom::Operator for FaceTurner<'_> {
                 Err(err)
             }
         }
-    }
-}
-
-/// The simulated operator's set-up (or re-levelling) of `name` at `station` on `target`.
-fn place_simulated(
-    world: &Mutex<World>,
-    instruments: &BTreeMap<String, SimTheodolite>,
-    name: &str,
-    station: StationId,
-    target: Target,
-    relevel: bool,
-) {
-    let mut w = world.lock().unwrap_or_else(PoisonError::into_inner);
-    let errors = w.set_up(name, station, relevel);
-    let sighting = w.sighting(station, target);
-    if let Some(t) = instruments.get(name) {
-        super::world::apply_set_up(t, &errors, Some(sighting));
     }
 }
 
@@ -432,11 +350,31 @@ where
             match (set, placement) {
                 (0, Placement::Stays) => {}
                 (0, Placement::Repoint) => self.repoint(&name, station, target).await?,
-                (0, Placement::Point) => self.perform(Task::Point, &name, station, target).await?,
-                (0, Placement::SetUp) => self.perform(Task::SetUp, &name, station, target).await?,
+                (0, Placement::Point) => {
+                    self.perform(Task::Point {
+                        instrument: &name,
+                        station,
+                        target,
+                    })
+                    .await?
+                }
+                (0, Placement::SetUp) => {
+                    self.perform(Task::SetUp {
+                        instrument: &name,
+                        station,
+                        target,
+                    })
+                    .await?
+                }
                 _ => {
-                    self.perform(Task::Relevel { set, sets }, &name, station, target)
-                        .await?
+                    self.perform(Task::Relevel {
+                        instrument: &name,
+                        station,
+                        target,
+                        set,
+                        sets,
+                    })
+                    .await?
                 }
             }
             let client = self
@@ -445,7 +383,7 @@ where
                 .ok_or_else(|| BenchError::station(&name, station, StationError::NotConnected))?;
             let t0 = std::time::Instant::now();
             let mut turner = FaceTurner {
-                operator: &mut self.operator,
+                operator: self.operator.as_mut(),
                 record: &mut self.record,
                 asked: &mut self.asked,
                 planned: self.planned,
@@ -501,31 +439,7 @@ where
     }
 
     async fn adjust_ins(&mut self, measured: InsAlignment) -> Result<(), BenchError> {
-        use shaftcal_sim::model::rot::rad_to_as;
-        let msg = format!(
-            "adjust the INS case by roll {:+.1}\", pitch {:+.1}\", heading {:+.1}\" (take out the measured misalignment).",
-            -rad_to_as(measured.roll),
-            -rad_to_as(measured.pitch),
-            -rad_to_as(measured.heading)
-        );
-        let msg = format!("{}{msg}", self.task_heading());
-        (self.record)(BenchRecord::Operator(msg.clone()))?;
-        let answer = match &mut self.operator {
-            Operator::Simulated {
-                world, requests, ..
-            } => match requests.get(&self.asked) {
-                Some(&r) => r.into(),
-                None => {
-                    world
-                        .lock()
-                        .unwrap_or_else(PoisonError::into_inner)
-                        .adjust_ins(measured);
-                    Answer::Done
-                }
-            },
-            Operator::Console(ask) => ask(msg).await?,
-        };
-        answered(&mut self.record, answer)
+        self.perform(Task::AdjustIns(measured)).await
     }
 
     async fn step_boundary(&mut self, step: &str) -> Result<(), BenchError> {
