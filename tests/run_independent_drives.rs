@@ -231,9 +231,14 @@ impl HardwareBench {
         }
     }
 
-    /// `shaftcal run` with this test as the operator; `after_prompt(k, drives)` runs after the
-    /// k-th prompt (1-based) was answered.
-    fn run(&mut self, mut after_prompt: impl FnMut(usize, &Drives)) -> RunOutcome {
+    /// `shaftcal run` with this test as the operator, who answers the k-th prompt (1-based) with
+    /// what `answers` gives for k and every other with Enter (done); `after_prompt(k, drives)` runs
+    /// after the k-th prompt was answered.
+    fn run(
+        &mut self,
+        answers: &[(usize, &str)],
+        mut after_prompt: impl FnMut(usize, &Drives),
+    ) -> RunOutcome {
         let mut run = Command::new(env!("CARGO_BIN_EXE_shaftcal"))
             .arg("run")
             .arg(&self.cfg)
@@ -246,7 +251,7 @@ impl HardwareBench {
             .unwrap();
         let stdout = lines_of(run.stdout.take().unwrap());
         let stderr = lines_of(run.stderr.take().unwrap());
-        let mut answers = run.stdin.take().unwrap();
+        let mut console_in = run.stdin.take().unwrap();
         let mut ctl = Control::connect(&self.socket);
         let mut prompts = Vec::new();
         let mut console = Vec::new();
@@ -257,8 +262,12 @@ impl HardwareBench {
                     if let Some(msg) = line.strip_prefix(">>> ") {
                         do_task(&mut ctl, msg);
                         prompts.push(msg.to_string());
+                        let answer = answers
+                            .iter()
+                            .find(|(k, _)| *k == prompts.len())
+                            .map_or("", |(_, a)| *a);
                         // A run that already stopped reads no more answers.
-                        let _ = writeln!(answers).and_then(|()| answers.flush());
+                        let _ = writeln!(console_in, "{answer}").and_then(|()| console_in.flush());
                         after_prompt(prompts.len(), &self.drives);
                     }
                     console.push(line);
@@ -311,7 +320,7 @@ struct RunOutcome {
 #[ignore = "needs python3 with canopen and python-can (pip install canopen python-can); .ci/run runs it"]
 fn a_hardware_run_against_python_canopen_drives_asks_once_per_set_up_and_passes() {
     let mut bench = HardwareBench::start();
-    let run = bench.run(|_, _| {});
+    let run = bench.run(&[], |_, _| {});
     assert_eq!(
         run.code,
         Some(0),
@@ -347,7 +356,7 @@ fn every_python_drive_faulting_mid_run_stops_it_in_error_with_the_others_disable
     let mut bench = HardwareBench::start();
     // Once the INS alignment is under way (its first set-up answered), every drive faults at
     // once (SIGUSR1: error code 0x1000 and an EMCY from each).
-    let run = bench.run(|k, drives| {
+    let run = bench.run(&[], |k, drives| {
         if k == 2 {
             std::thread::sleep(Duration::from_millis(300));
             drives.fault_all();
@@ -383,5 +392,50 @@ fn every_python_drive_faulting_mid_run_stops_it_in_error_with_the_others_disable
     );
     // The run asked nothing more after the fault than the prompt it was at.
     assert!(run.prompts.len() <= 3, "{:#?}", run.prompts);
+    bench.stop();
+}
+
+#[test]
+#[ignore = "needs python3 with canopen and python-can (pip install canopen python-can); .ci/run runs it"]
+fn an_operator_at_the_console_repeats_a_step_and_the_unit_still_passes() {
+    let mut bench = HardwareBench::start();
+    // "r" at the 4th prompt (a set-up of the INS alignment): the step starts again.
+    let run = bench.run(&[(4, "r")], |_, _| {});
+    assert_eq!(
+        run.code,
+        Some(0),
+        "stdout {:#?}\nconsole {:#?}",
+        run.stdout,
+        run.console
+    );
+    assert_eq!(run.report["verdict"], "PASS");
+    let log = run.dir.join("run.mcap");
+    let events = shaftcal::record::read_messages(&log, "/procedure/event").unwrap();
+    let kinds: Vec<&str> = events
+        .iter()
+        .map(|e| e.payload["kind"].as_str().unwrap())
+        .collect();
+    assert_eq!(kinds.iter().filter(|k| **k == "step_repeated").count(), 1);
+    let answers: Vec<&str> = events
+        .iter()
+        .filter(|e| e.payload["kind"] == "answer")
+        .map(|e| e.payload["text"].as_str().unwrap())
+        .collect();
+    assert_eq!(answers[3], "repeat", "{answers:?}");
+    assert_eq!(answers.len(), run.prompts.len());
+    // The repeated step asked again: past the plan's count, shown as such.
+    assert!(
+        run.prompts.last().unwrap().contains("planned)"),
+        "{:#?}",
+        run.prompts
+    );
+    // The log alone reproduces the run, the set-aside attempt left out.
+    let a = Command::new(env!("CARGO_BIN_EXE_shaftcal"))
+        .args(["analyze", log.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&a.stdout);
+    assert!(text.contains("identical to the recorded ones"), "{text}");
+    assert!(text.contains("set aside, as in the run"), "{text}");
     bench.stop();
 }
