@@ -62,7 +62,7 @@ async fn trial(hb_timeout: Duration) -> Option<Duration> {
     let rep = guard.teardown().await;
     tokio::time::sleep(Duration::from_millis(20)).await;
     collector.abort();
-    tasks.shutdown();
+    tasks.shutdown().await;
     let frames = frames.lock().unwrap();
     let last_hb = frames
         .iter()

@@ -51,7 +51,7 @@ async fn sweep_and_turns_over_slcan_on_a_pty() {
     tokio::time::timeout(Duration::from_secs(60), run)
         .await
         .expect("run finished");
-    tasks.shutdown();
+    tasks.shutdown().await;
     handle.task.abort();
 }
 

@@ -62,7 +62,7 @@ async fn pitch_sweep_on_vcan0() {
     tokio::time::timeout(Duration::from_secs(60), run)
         .await
         .expect("sweep finished");
-    tasks.shutdown();
+    tasks.shutdown().await;
     sim.abort();
 }
 

@@ -194,6 +194,12 @@ impl BusError {
 pub trait CanTx: Send + 'static {
     /// Queue one frame for transmission.
     fn send(&mut self, frame: Frame) -> impl Future<Output = Result<(), BusError>> + Send;
+
+    /// Leave the bus as found when done with it: an SLCAN adapter's channel is closed (`C`), so
+    /// that it stops acknowledging frames on the bus; a socket needs nothing.
+    fn close(&mut self) -> impl Future<Output = Result<(), BusError>> + Send {
+        async { Ok(()) }
+    }
 }
 
 /// The receiving half of a CAN transport. Exactly one task should own it and dispatch by COB-ID

@@ -374,11 +374,6 @@ pub struct SlcanTx<S> {
 }
 
 impl<S: AsyncRead + AsyncWrite + Send + 'static> SlcanTx<S> {
-    /// Close the channel (`C`).
-    pub async fn close(&mut self) -> Result<(), BusError> {
-        self.write_raw(b"C\r").await
-    }
-
     async fn write_raw(&mut self, bytes: &[u8]) -> Result<(), BusError> {
         let w = &mut self.w;
         let io = async {
@@ -400,6 +395,11 @@ impl<S: AsyncRead + AsyncWrite + Send + 'static> CanTx for SlcanTx<S> {
         let r = self.write_raw(&buf).await;
         self.buf = buf;
         r
+    }
+
+    /// Close the channel (`C`).
+    async fn close(&mut self) -> Result<(), BusError> {
+        self.write_raw(b"C\r").await
     }
 }
 

@@ -508,15 +508,32 @@ impl std::fmt::Debug for Master {
 /// The master's tasks; dropping this does not stop them, [`MasterTasks::shutdown`] does.
 #[derive(Debug)]
 pub struct MasterTasks {
-    handles: Vec<tokio::task::JoinHandle<()>>,
+    writer: tokio::task::JoinHandle<()>,
+    dispatcher: tokio::task::JoinHandle<()>,
+    close: oneshot::Sender<()>,
 }
 
+/// How long the writer may take to close the bus at shutdown (an SLCAN write is bounded by its
+/// own transmit timeout, 1 s by default).
+const CLOSE_BOUND: Duration = Duration::from_secs(2);
+
 impl MasterTasks {
-    /// Abort the writer, dispatcher and watchdog tasks.
-    pub fn shutdown(self) {
-        for h in self.handles {
-            h.abort();
+    /// Close the bus (after the frames already queued: an SLCAN adapter gets `C`), then stop the
+    /// writer and the dispatcher. Bounded: a writer that cannot finish in 2 s is stopped as is.
+    pub async fn shutdown(self) {
+        let MasterTasks {
+            mut writer,
+            dispatcher,
+            close,
+        } = self;
+        let _ = close.send(());
+        if tokio::time::timeout(CLOSE_BOUND, &mut writer)
+            .await
+            .is_err()
+        {
+            writer.abort();
         }
+        dispatcher.abort();
     }
 }
 
@@ -534,8 +551,21 @@ impl Master {
             nodes: RwLock::new(HashMap::new()),
         });
         let w = inner.clone();
+        let (close, mut closing) = oneshot::channel::<()>();
         let writer = tokio::spawn(async move {
-            while let Some((frame, done)) = tx_queue.recv().await {
+            loop {
+                let (frame, done) = tokio::select! {
+                    biased;
+                    r = tx_queue.recv() => match r {
+                        Some(req) => req,
+                        None => break,
+                    },
+                    // Only once asked (a dropped `MasterTasks` leaves the tasks running).
+                    Ok(()) = &mut closing => {
+                        let _ = can_tx.close().await;
+                        break;
+                    }
+                };
                 let r = can_tx.send(frame).await;
                 if r.is_ok() {
                     let _ = w
@@ -586,7 +616,9 @@ impl Master {
         (
             Self { inner },
             MasterTasks {
-                handles: vec![writer, dispatcher],
+                writer,
+                dispatcher,
+                close,
             },
         )
     }
@@ -812,6 +844,28 @@ mod tests {
             }
             seen
         })
+    }
+
+    #[tokio::test]
+    async fn shutdown_closes_an_slcan_channel_after_the_frames_sent() {
+        use crate::can::slcan::{Bitrate, SlcanBus};
+        use tokio::io::AsyncReadExt as _;
+        let (host, mut adapter) = tokio::io::duplex(1024);
+        let (m, tasks) = Master::start(
+            SlcanBus::open(host, Bitrate::M1).await.unwrap(),
+            MasterConfig::default(),
+        );
+        m.nmt(NmtCommand::EnterPreOperational, None).await.unwrap();
+        tasks.shutdown().await;
+        drop(m);
+        // Everything the adapter got, up to the end of the stream (the tasks dropped it).
+        let mut got = Vec::new();
+        tokio::time::timeout(Duration::from_secs(5), adapter.read_to_end(&mut got))
+            .await
+            .expect("the master's tasks let go of the stream")
+            .unwrap();
+        // Open, the NMT command to all nodes (0x80, node 0), and the channel closed last.
+        assert_eq!(String::from_utf8_lossy(&got), "C\rS8\rO\rt00028000\rC\r");
     }
 
     #[tokio::test(start_paused = true)]

@@ -163,7 +163,7 @@ pub async fn probe<B: CanBus>(bus: B, nodes: &[NodeId], config: MasterConfig) ->
     for &n in nodes {
         out.push(probe_node(&master, n, Duration::from_millis(500)).await);
     }
-    tasks.shutdown();
+    tasks.shutdown().await;
     out
 }
 

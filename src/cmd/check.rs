@@ -79,7 +79,7 @@ pub async fn run(config: &Path) -> anyhow::Result<ExitCode> {
                     &serde_json::json!({"axis": axis, "can": link, "node": report, "error": error}),
                 );
             }
-            tasks.shutdown();
+            tasks.shutdown().await;
         }
         Err(e) => {
             all_ok = false;

@@ -254,7 +254,7 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
     }
     let motion = session.motion_time();
     let measuring = session.measuring();
-    session.stop_devices();
+    session.stop_devices().await;
     let result = crate::record::metadata::RunResult {
         outcome: to_record_outcome(evaluation.verdict),
         kind: stop_kind,

@@ -326,11 +326,11 @@ impl Session {
     }
 
     /// Stop the master and the simulated devices (after the teardown).
-    pub(crate) fn stop_devices(&mut self) {
+    pub(crate) async fn stop_devices(&mut self) {
         self.bench = None;
         self.drives = None;
         if let Some((_, tasks)) = self.master.take() {
-            tasks.shutdown();
+            tasks.shutdown().await;
         }
         if let Some(d) = self.devices.take() {
             d.stop();

@@ -116,7 +116,7 @@ pub async fn ad_hoc_sweep(args: &SweepRequest) -> Result<SweepSummary, RunError>
     let body = sweep.body(&recorder, &mut session, &mut shutdown, &mut csv);
     let result = catch_panics(body).await;
     let teardown = session.teardown().await;
-    session.stop_devices();
+    session.stop_devices().await;
     std::fs::write(dir.join("sweep.csv"), &csv).map_err(|source| RunError::Io {
         path: dir.clone(),
         source,
