@@ -553,6 +553,8 @@ impl Master {
         let w = inner.clone();
         let (close, mut closing) = oneshot::channel::<()>();
         let writer = tokio::spawn(async move {
+            // A dropped `MasterTasks` leaves the tasks running: the close is only when asked.
+            let mut may_close = true;
             loop {
                 let (frame, done) = tokio::select! {
                     biased;
@@ -560,10 +562,13 @@ impl Master {
                         Some(req) => req,
                         None => break,
                     },
-                    // Only once asked (a dropped `MasterTasks` leaves the tasks running).
-                    Ok(()) = &mut closing => {
-                        let _ = can_tx.close().await;
-                        break;
+                    asked = &mut closing, if may_close => {
+                        if asked.is_ok() {
+                            let _ = can_tx.close().await;
+                            break;
+                        }
+                        may_close = false;
+                        continue;
                     }
                 };
                 let r = can_tx.send(frame).await;
@@ -844,6 +849,18 @@ mod tests {
             }
             seen
         })
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn dropping_the_tasks_leaves_the_master_running() {
+        let bus = MemBus::default();
+        let (mut _tx, mut rx) = bus.port().split();
+        let (m, tasks) = Master::start(bus.port(), MasterConfig::default());
+        drop(tasks);
+        for _ in 0..3 {
+            m.nmt(NmtCommand::Start, None).await.unwrap();
+            assert_eq!(rx.recv().await.unwrap().data(), &[0x01, 0x00]);
+        }
     }
 
     #[tokio::test]
