@@ -401,6 +401,11 @@ class Drive:
         network.add_node(self.node)
         self.network = network
         self.lock = threading.RLock()
+        # With a shaft reporter (--shafts-socket), "target reached" waits until the reporter has
+        # sent the position the drive stands at, so that nothing reads the shaft before the
+        # simulated theodolites know where it is.
+        self.awaits_report = False
+        self.reported_deg = None
         self.name = f"node {self.id}" + (f" ({cfg.shaft})" if cfg.shaft else "")
 
         self._reset_application_state()
@@ -504,7 +509,9 @@ class Drive:
     def statusword(self):
         t = self.clock()
         sw = STATE_BITS[self.state] | SW_REMOTE
-        if self._target_reached(t):
+        if self._target_reached(t) and (
+                not self.awaits_report
+                or self.reported_deg == self.cfg.degrees(round(self.pos))):
             sw |= SW_TARGET_REACHED
         if self.internal_limit:
             sw |= SW_INTERNAL_LIMIT
@@ -1157,12 +1164,18 @@ class ShaftReporter(threading.Thread):
         next_try = 0.0
         while not self.stop.wait(self.PERIOD):
             moving = any(d.moving() for d in self.drives)
-            if not (moving or pending):
+            # A move that began and ended between two looks still leaves its drive elsewhere.
+            unreported = any(d.cfg.shaft and d.shaft_deg() != d.reported_deg
+                             for d in self.drives)
+            if not (moving or pending or unreported):
                 continue
             request = {"id": self.next_id, "cmd": "set_shafts"}
+            sent = []
             for d in self.drives:
                 if d.cfg.shaft:
-                    request[f"{d.cfg.shaft}_deg"] = d.shaft_deg()
+                    deg = d.shaft_deg()
+                    request[f"{d.cfg.shaft}_deg"] = deg
+                    sent.append((d, deg))
             try:
                 if self.sock is None:
                     if time.monotonic() < next_try:
@@ -1171,6 +1184,9 @@ class ShaftReporter(threading.Thread):
                     self._connect()
                 self.sock.sendall(json.dumps(request).encode() + b"\n")
                 self.next_id += 1
+                for d, deg in sent:
+                    with d.lock:
+                        d.reported_deg = deg
                 self._drain()
                 pending = moving  # one more line after the last move ends
             except (OSError, ConnectionError) as e:
@@ -1336,6 +1352,8 @@ def main(argv=None):
                     log.exception("%s: tick failed", d.name)
     threads = [threading.Thread(target=ticker, name="tick", daemon=True)]
     if args.shafts_socket:
+        for d in drives:
+            d.awaits_report = bool(d.cfg.shaft)
         threads.append(ShaftReporter(args.shafts_socket, drives, stop))
     if not args.ignore_stdin:
         def stdin_watch():
