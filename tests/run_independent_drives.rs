@@ -316,18 +316,25 @@ struct RunOutcome {
     dir: PathBuf,
 }
 
+impl RunOutcome {
+    /// The run exited with `code`; else its standard output and console in the failure.
+    fn assert_exit(&self, code: i32) {
+        assert_eq!(
+            self.code,
+            Some(code),
+            "stdout {:#?}\nconsole {:#?}",
+            self.stdout,
+            self.console
+        );
+    }
+}
+
 #[test]
 #[ignore = "needs python3 with canopen and python-can (pip install canopen python-can); .ci/run runs it"]
 fn a_hardware_run_against_python_canopen_drives_asks_once_per_set_up_and_passes() {
     let mut bench = HardwareBench::start();
     let run = bench.run(&[], |_, _| {});
-    assert_eq!(
-        run.code,
-        Some(0),
-        "stdout {:#?}\nconsole {:#?}",
-        run.stdout,
-        run.console
-    );
+    run.assert_exit(0);
 
     // One prompt per operator task, numbered "k of N" with N what `shaftcal plan` counts.
     let prompts = &run.prompts;
@@ -362,13 +369,7 @@ fn every_python_drive_faulting_mid_run_stops_it_in_error_with_the_others_disable
             drives.fault_all();
         }
     });
-    assert_eq!(
-        run.code,
-        Some(2),
-        "ERROR expected: stdout {:#?}\nconsole {:#?}",
-        run.stdout,
-        run.console
-    );
+    run.assert_exit(2);
     assert_eq!(run.report["verdict"], "ERROR");
     assert_eq!(
         run.report["header"]["stop_kind"], "drive_fault",
@@ -401,13 +402,7 @@ fn an_operator_at_the_console_repeats_a_step_and_the_unit_still_passes() {
     let mut bench = HardwareBench::start();
     // "r" at the 4th prompt (a set-up of the INS alignment): the step starts again.
     let run = bench.run(&[(4, "r")], |_, _| {});
-    assert_eq!(
-        run.code,
-        Some(0),
-        "stdout {:#?}\nconsole {:#?}",
-        run.stdout,
-        run.console
-    );
+    run.assert_exit(0);
     assert_eq!(run.report["verdict"], "PASS");
     let log = run.dir.join("run.mcap");
     let events = shaftcal::record::read_messages(&log, "/procedure/event").unwrap();

@@ -29,12 +29,12 @@ use sha2::{Digest, Sha256};
 use self::connect::ConnectError;
 use self::guard::DriveError;
 use self::progress::ProgressUi;
-use self::record::{hex, log_results, sanitize, to_record_outcome};
+use self::record::{hex, log_results, sanitize, set_aside_event, to_record_outcome};
 use self::session::Session;
 use self::signals::Shutdown;
 use crate::config::{Backend, BenchConfig, ConfigError};
 use crate::procedure::acquire::{Acquisition, Progress, skipped_steps};
-use crate::procedure::bench::{BenchError, StepRequest, StopKind};
+use crate::procedure::bench::{BenchError, StopKind};
 use crate::procedure::evaluate::{Evaluation, evaluate};
 use crate::procedure::measure::{Measurement, Step};
 use crate::procedure::report::{LogFile, RunHeader, StepClock, host_name, write_reports};
@@ -426,15 +426,9 @@ async fn body(
                 request,
                 sightings,
             } => {
-                let kind = match request {
-                    StepRequest::Repeat => EventKind::StepRepeated,
-                    StepRequest::Skip => EventKind::StepSkipped,
-                };
-                let text = format!(
-                    "the operator answered {}: {sightings} sightings of attempt {attempt} set aside",
-                    request.verb()
-                );
-                let _ = events.log(&event(kind, step.title(), step_index, *attempt, Some(text)));
+                let _ = events.log(&set_aside_event(
+                    *step, step_index, *attempt, *request, *sightings,
+                ));
                 recorder.flush();
             }
             Progress::Note(text) => {

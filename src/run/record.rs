@@ -1,8 +1,9 @@
 //! Recording glue: how the run's measurements, GeoCOM exchanges, angles, estimates and results
 //! go into the MCAP log.
 
+use crate::procedure::bench::StepRequest;
 use crate::procedure::evaluate::Evaluation;
-use crate::procedure::measure::Measurement;
+use crate::procedure::measure::{Measurement, Step};
 use crate::procedure::requirements::Verdict;
 use crate::record::{self, Recorder};
 
@@ -178,6 +179,32 @@ fn uncertainty_source(
         Source::Data => U::Data,
         Source::ConfiguredReadingNoise => U::ConfiguredReadingNoise,
         Source::Combined => U::Combined,
+    }
+}
+
+/// The event of a step's attempt set aside at the operator's `request` (`step_repeated`,
+/// `step_skipped`), which `shaftcal analyze` reads to leave that attempt out.
+pub(crate) fn set_aside_event(
+    step: Step,
+    step_index: u32,
+    attempt: u32,
+    request: StepRequest,
+    sightings: usize,
+) -> record::messages::ProcedureEvent {
+    use record::messages::EventKind;
+    record::messages::ProcedureEvent {
+        kind: match request {
+            StepRequest::Repeat => EventKind::StepRepeated,
+            StepRequest::Skip => EventKind::StepSkipped,
+        },
+        step: step.title().into(),
+        step_index,
+        attempt,
+        text: Some(format!(
+            "the operator answered {}: {sightings} sightings of attempt {attempt} set aside",
+            request.verb()
+        )),
+        outcome: None,
     }
 }
 

@@ -8,7 +8,7 @@ use shaftcal_sim::bench::ShaftId;
 
 use super::connect::ConnectError;
 use super::guard::DriveError;
-use super::record::{MeasurementRecord, to_record_outcome};
+use super::record::{MeasurementRecord, set_aside_event, to_record_outcome};
 use super::session::Session;
 use super::signals::Shutdown;
 use super::{RunError, Stop, catch_panics, new_run_folder, write_run_metadata, write_station};
@@ -16,7 +16,7 @@ use crate::config::BenchConfig;
 use crate::procedure::bench::{Bench, BenchError, StationId, StepRequest, StopKind, Target};
 use crate::procedure::measure::{Measurement, Role, Step};
 use crate::procedure::requirements::Verdict;
-use crate::record::messages::{EventKind, ProcedureEvent};
+use crate::record::messages::ProcedureEvent;
 use crate::record::{self, Recorder, RecorderOptions};
 
 /// The target a station autocollimates on in an ad-hoc sweep.
@@ -220,16 +220,13 @@ impl SweepPlan<'_> {
             // as its attempt, set aside), "skip" ends it (ABORTED).
             if let Err(BenchError::StepInterrupted(StepRequest::Repeat)) = r {
                 events
-                    .log(&ProcedureEvent {
-                        kind: EventKind::StepRepeated,
-                        step: Step::AdHoc.title().into(),
-                        step_index: 1,
+                    .log(&set_aside_event(
+                        Step::AdHoc,
+                        1,
                         attempt,
-                        text: Some(format!(
-                            "the operator answered repeat: {k} sightings of attempt {attempt} set aside"
-                        )),
-                        outcome: None,
-                    })
+                        StepRequest::Repeat,
+                        k,
+                    ))
                     .map_err(BenchError::record)?;
                 csv.truncate(table_start);
                 attempt += 1;
