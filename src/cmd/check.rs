@@ -66,7 +66,7 @@ pub async fn run(config: &Path) -> anyhow::Result<ExitCode> {
                     probe_drive(&master, node, cfg.can.heartbeat_timeout_ms).await;
                 let error = error.or_else(|| {
                     shaftcal::gimbal::axis::check_identity(
-                        &shaftcal::simbench::devices::gimbal_axis(axis, a),
+                        &shaftcal::run::connect::gimbal_axis(axis, a),
                         node,
                         report.identity.map(|i| i.serial),
                         report.device_name.as_deref(),

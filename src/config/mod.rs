@@ -297,6 +297,13 @@ pub struct AxisConfig {
     pub device_name: Option<String>,
 }
 
+impl AxisConfig {
+    /// Encoder counts per revolution of the shaft (motor counts times the gear ratio).
+    pub fn shaft_counts_per_rev(&self) -> f64 {
+        f64::from(self.counts_per_rev) * self.gear_ratio
+    }
+}
+
 fn one() -> f64 {
     1.0
 }

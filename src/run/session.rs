@@ -1,4 +1,4 @@
-//! The session: everything a run connects to (the simulated devices when `backend = "sim"`, the
+//! The session: everything a run connects to (the bench's devices as `backend` chose them, the
 //! theodolites, the CAN master and the drive guard, the bench), connected in that order and taken
 //! down in [`Session::teardown`] and [`Session::stop_devices`].
 
@@ -9,21 +9,19 @@ use std::time::Duration;
 use tokio::sync::Mutex;
 
 use super::connect::{ConnectError, check_instrument, client_options, open_can};
+use super::devices::{self, Devices};
 use super::guard::{DriveError, DriveGuard, TeardownReport};
 use super::link::{InMotion, LinkWatch};
 use super::motion::GimbalMotion;
-use super::progress::ConsoleOperator;
 use super::record::{angle_record, exchange_record, hex};
 use crate::canopen::master::{Master, MasterTasks};
-use crate::config::{Backend, BenchConfig, CanTransport};
+use crate::config::{BenchConfig, CanTransport};
 use crate::geocom::{Client, InstrumentInfo, Port};
 use crate::gimbal::ShaftId;
-use crate::hil::{BenchRecord, HilBench, Operator};
+use crate::hil::{BenchRecord, HilBench};
 use crate::procedure::bench::BenchError;
 use crate::record::{self, Recorder};
-use crate::simbench::devices::{self, SimDevices};
-use crate::simbench::fault::{FaultInjection, PendingFault};
-use crate::simbench::operator::SimOperator;
+use crate::simbench::fault::FaultInjection;
 
 /// The bench as a run drives it.
 pub(crate) type RunBench = HilBench<Port, FaultInjection<GimbalMotion>>;
@@ -31,7 +29,8 @@ pub(crate) type RunBench = HilBench<Port, FaultInjection<GimbalMotion>>;
 /// Everything connected for a run.
 #[derive(Default)]
 pub(crate) struct Session {
-    devices: Option<SimDevices>,
+    /// The bench's devices, as `backend` chose them.
+    devices: Option<Box<dyn Devices>>,
     identities: BTreeMap<String, InstrumentInfo>,
     ports: BTreeMap<String, String>,
     drive_ids: Vec<serde_json::Value>,
@@ -50,17 +49,10 @@ impl Session {
         cfg: &BenchConfig,
         recorder: &Recorder,
     ) -> Result<(), ConnectError> {
-        let sim = cfg.backend == Backend::Sim;
-        let scale = cfg.sim.as_ref().map_or(1.0, |s| s.time_scale.max(1.0));
-        if sim {
-            self.devices = Some(devices::start(cfg)?);
-        }
+        let devices = self.devices.insert(devices::open(cfg)?);
         let mut clients = BTreeMap::new();
         for (name, t) in &cfg.theodolites {
-            let port = match &self.devices {
-                Some(d) => d.theodolites[name].path.display().to_string(),
-                None => t.port.clone().unwrap_or_default(),
-            };
+            let port = devices.theodolite_port(name, t);
             let failed = |identify, source| ConnectError::Theodolite {
                 name: name.clone(),
                 port: port.clone(),
@@ -76,11 +68,7 @@ impl Session {
             self.ports.insert(name.clone(), port);
             clients.insert(name.clone(), c);
         }
-        let slcan_path = self
-            .devices
-            .as_ref()
-            .and_then(|d| d.slcan_path())
-            .map(|p| p.display().to_string());
+        let slcan_path = devices.slcan_port();
         let (master, tasks) = open_can(cfg, slcan_path.as_deref()).await?;
         self.master = Some((master.clone(), tasks));
         // Every CAN frame into the log.
@@ -110,17 +98,7 @@ impl Session {
                 });
             }
         });
-        let mut gcfg = devices::gimbal_config(cfg);
-        if sim {
-            // The settle dwell is simulated time too.
-            for a in [
-                &mut gcfg.ins_azimuth,
-                &mut gcfg.star_azimuth,
-                &mut gcfg.star_pitch,
-            ] {
-                a.settle_dwell_ms = ((a.settle_dwell_ms as f64 / scale).ceil() as u64).max(2);
-            }
-        }
+        let gcfg = devices.gimbal_config(cfg);
         let guard = Arc::new(Mutex::new(DriveGuard::new(master.clone(), &gcfg)));
         self.drives = Some(guard.clone());
         let mut g = guard.lock().await;
@@ -139,58 +117,13 @@ impl Session {
         }
         drop(g);
         let status = recorder.channel::<record::messages::AxisStatus>()?;
-        let fault = match (
-            cfg.sim.as_ref().and_then(|s| s.fault.as_ref()),
-            &self.devices,
-        ) {
-            (Some(f), Some(d)) => {
-                use crate::config::SimFaultKind as K;
-                let node = |axis: &Option<ShaftId>| match axis {
-                    Some(ShaftId::InsAzimuth) => cfg.axes.ins_azimuth.node_id,
-                    Some(ShaftId::StarAzimuth) => cfg.axes.star_azimuth.node_id,
-                    Some(ShaftId::StarPitch) | None => cfg.axes.star_pitch.node_id,
-                };
-                let pending = match f.kind {
-                    K::TheodoliteSilent => f
-                        .instrument
-                        .as_ref()
-                        .and_then(|i| d.theodolites.get(i))
-                        .map(|t| PendingFault::Theodolite(t.theodolite.clone())),
-                    K::DriveFault => d.can.as_ref().map(|c| {
-                        PendingFault::Drive(
-                            c.control.clone(),
-                            node(&f.axis),
-                            shaftcal_sim::canopen::Fault::Stall,
-                        )
-                    }),
-                    K::HeartbeatLoss => d.can.as_ref().map(|c| {
-                        PendingFault::Drive(
-                            c.control.clone(),
-                            node(&f.axis),
-                            shaftcal_sim::canopen::Fault::HeartbeatStop(true),
-                        )
-                    }),
-                };
-                pending.map(|p| (f.after_moves, p))
-            }
-            _ => None,
-        };
+        let fault = devices.fault(cfg);
         let transforms = recorder.channel()?;
         let motion = FaultInjection::new(
             GimbalMotion::new(guard, status, transforms, self.in_motion.clone()),
             fault,
         );
-        let operator: Box<dyn Operator> = match &self.devices {
-            Some(d) => Box::new(SimOperator::new(
-                cfg,
-                d.world.clone(),
-                d.theodolites
-                    .iter()
-                    .map(|(k, v)| (k.clone(), v.theodolite.clone()))
-                    .collect(),
-            )),
-            None => Box::new(ConsoleOperator),
-        };
+        let operator = devices.operator(cfg);
         let exchanges = recorder.channel::<record::messages::TheodoliteExchange>()?;
         let angles = recorder.channel::<record::messages::AngleMeasurement>()?;
         let events = recorder.channel::<record::messages::ProcedureEvent>()?;

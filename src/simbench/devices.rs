@@ -164,18 +164,13 @@ impl SimDevices {
     }
 }
 
-/// Shaft counts per revolution of an axis (motor counts times gear ratio).
-fn shaft_counts(a: &AxisConfig) -> f64 {
-    f64::from(a.counts_per_rev) * a.gear_ratio
-}
-
 fn drive(shaft: ShaftId, a: &AxisConfig, name: &str, time_scale: f64, serial: u32) -> DriveConfig {
     let mut d = match shaft {
         ShaftId::InsAzimuth => DriveConfig::ins_azimuth(),
         ShaftId::StarAzimuth => DriveConfig::star_azimuth(),
         ShaftId::StarPitch => DriveConfig::star_pitch(),
     };
-    let per_rev = shaft_counts(a);
+    let per_rev = a.shaft_counts_per_rev();
     let per_deg = per_rev / 360.0;
     d.node_id = a.node_id;
     d.device_name = name.to_string();
@@ -341,44 +336,5 @@ impl Parts {
             tcp: BTreeMap::new(),
             can,
         }
-    }
-}
-
-/// The gimbal driver's configuration of an axis from the bench configuration.
-pub fn gimbal_axis(name: &str, a: &AxisConfig) -> crate::gimbal::AxisConfig {
-    let per_deg = shaft_counts(a) / 360.0;
-    crate::gimbal::AxisConfig {
-        name: name.to_string(),
-        node_id: a.node_id,
-        counts_per_rev: f64::from(a.counts_per_rev),
-        gear_ratio: a.gear_ratio,
-        direction: a.direction,
-        zero_offset_deg: -(a.zero_offset_counts as f64) / per_deg * f64::from(a.direction),
-        min_deg: Some(a.min_deg),
-        max_deg: Some(a.max_deg),
-        velocity_dps: a.velocity_deg_s,
-        acceleration_dps2: a.accel_deg_s2,
-        position_window_counts: ((a.settle_window_as / 3600.0) * per_deg).max(1.0) as u32,
-        settle_window_deg: a.settle_window_as / 3600.0,
-        settle_dwell_ms: a.settle_dwell_ms,
-        expect_serial: a.serial,
-        expect_device_name: a.device_name.clone(),
-        ..crate::gimbal::AxisConfig::ins_azimuth()
-    }
-}
-
-/// The gimbal configuration of a bench.
-pub fn gimbal_config(cfg: &BenchConfig) -> crate::gimbal::GimbalConfig {
-    let a = &cfg.axes;
-    crate::gimbal::GimbalConfig {
-        ins_azimuth: gimbal_axis("ins_azimuth", &a.ins_azimuth),
-        star_azimuth: gimbal_axis("star_azimuth", &a.star_azimuth),
-        star_pitch: gimbal_axis("star_pitch", &a.star_pitch),
-        park_deg: [
-            a.ins_azimuth.park_deg,
-            a.star_azimuth.park_deg,
-            a.star_pitch.park_deg,
-        ],
-        plan_deg: crate::config::validate::planned_targets(cfg),
     }
 }
