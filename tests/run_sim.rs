@@ -464,6 +464,56 @@ fn ad_hoc_sweep_is_recorded() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("outside the star_pitch limits"));
 }
 
+/// An ad-hoc sweep is one step: the operator who answers its set-up with "skip the step" stops
+/// it, and it ends ABORTED (exit 3) with the stop kind `aborted`, after the teardown.
+#[test]
+fn a_sweep_the_operator_skips_ends_aborted() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("default.toml");
+    std::fs::write(&cfg, default_config() + "\n[sim.operator]\nskip_at = [1]\n").unwrap();
+    let o = Command::new(bin())
+        .args(["sweep", cfg.to_str().unwrap(), "--axis", "star_pitch"])
+        .args([
+            "--from",
+            "-40",
+            "--to",
+            "40",
+            "--step",
+            "40",
+            "--station",
+            "S5",
+        ])
+        .args(["--out", tmp.path().to_str().unwrap()])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(
+        o.status.code(),
+        Some(3),
+        "{text}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(text.contains(": 0 positions"), "{text}");
+    assert!(text.contains("teardown: "), "{text}");
+    let log = text
+        .lines()
+        .find_map(|l| l.trim().strip_suffix(".mcap").map(|p| format!("{p}.mcap")))
+        .unwrap();
+    let info = shaftcal::record::info(&log).unwrap();
+    let result = info.metadata.iter().find(|m| m.name == "result").unwrap();
+    assert_eq!(
+        result.values.get("kind").map(String::as_str),
+        Some("aborted")
+    );
+    assert_eq!(
+        result.values.get("outcome").map(String::as_str),
+        Some("ABORTED"),
+        "{:?}",
+        result.values
+    );
+}
+
 /// Over several seeds, every injected tilt and offset is recovered within three reported
 /// standard deviations, and the reported standard deviations agree with the scatter (within
 /// 30 %), end to end over the protocols. The runs go in parallel: they mostly wait on the

@@ -324,10 +324,12 @@ impl Stop {
         }
     }
 
-    /// The outcome of a run stopped by this.
+    /// The outcome of a run stopped by this: ABORTED when the operator stopped it (an abort, a
+    /// signal, a skipped one-step sweep), ERROR otherwise. It follows [`Stop::kind`], so the
+    /// outcome and the stop kind of a record never disagree.
     pub fn outcome(&self) -> Verdict {
-        match self {
-            Stop::Bench(BenchError::Aborted) => Verdict::Aborted,
+        match self.kind() {
+            StopKind::Aborted => Verdict::Aborted,
             _ => Verdict::Error,
         }
     }
@@ -559,4 +561,33 @@ pub fn plan_figures(
     crate::plan::achieved::figures(cfg, e, steps)
         .inspect_err(|err| tracing::warn!(%err, "the plan's predictions are not in the report"))
         .ok()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::procedure::bench::StepRequest;
+
+    #[test]
+    fn a_stop_the_operator_asked_for_is_aborted_and_every_other_is_an_error() {
+        let stops = [
+            (Stop::Bench(BenchError::Aborted), Verdict::Aborted),
+            (
+                Stop::Bench(BenchError::StepInterrupted(StepRequest::Skip)),
+                Verdict::Aborted,
+            ),
+            (
+                Stop::Bench(BenchError::LinkLost {
+                    axis: "star_pitch".into(),
+                    closed: false,
+                }),
+                Verdict::Error,
+            ),
+            (Stop::Panic("x".into()), Verdict::Error),
+        ];
+        for (stop, want) in stops {
+            assert_eq!(stop.outcome(), want, "{stop}");
+            assert_eq!(stop.kind() == StopKind::Aborted, want == Verdict::Aborted);
+        }
+    }
 }
