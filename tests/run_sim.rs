@@ -1,8 +1,9 @@
 //! `shaftcal run` end to end on the simulated bench, over the real protocols (GeoCOM on
 //! pseudo-terminals, CANopen over SLCAN on a pseudo-terminal): the default unit passes and its
 //! log re-analyses to the same estimates; Ctrl-C ends in ABORTED with the axes parked; a
-//! theodolite that stops answering, a drive fault and heartbeat loss each end in ERROR with the
-//! reason, the measurements so far in a readable log, and the drives disabled.
+//! theodolite that stops answering on its pseudo-terminal ends in ERROR (exit 2) with the reason,
+//! the measurements so far in a readable log, and the drives disabled. The other fault cases run
+//! in process on virtual time (`tests/run_memory.rs`).
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -66,34 +67,16 @@ fn report(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
 }
 
-fn events(dir: &Path) -> Vec<String> {
-    shaftcal::record::read_messages(dir.join("run.mcap"), "/procedure/event")
-        .unwrap()
-        .into_iter()
-        .filter_map(|m| m.payload["text"].as_str().map(String::from))
-        .collect()
-}
-
 /// The operator was asked once per set-up, first pointing, re-levelling and INS adjustment (not
 /// once per reading), each prompt numbered "k of N" with N what `shaftcal plan` counts, and the
 /// run asked exactly N (the default unit needs the two alignment attempts the plan counts on).
 fn assert_one_prompt_per_operator_task(cfg: &Path, dir: &Path) -> Vec<String> {
-    let tasks: Vec<String> = events(dir)
+    let tasks: Vec<String> = sim_support::events(dir)
         .into_iter()
         .filter(|t| t.contains("operator task "))
         .collect();
     sim_support::assert_prompts_follow_the_plan(bin(), cfg, &tasks);
     tasks
-}
-
-fn assert_log_healthy_with_measurements(dir: &Path) -> usize {
-    let doctor = shaftcal::record::doctor(dir.join("run.mcap")).unwrap();
-    assert!(doctor.is_healthy(), "{doctor}");
-    let n = shaftcal::record::read_messages(dir.join("run.mcap"), "/procedure/measurement")
-        .unwrap()
-        .len();
-    assert!(n > 0, "no measurement in the log");
-    n
 }
 
 /// The run ended as `kind`, in the three places a tool reads it: `report.json`, the log's result
@@ -117,7 +100,7 @@ fn assert_stop_kind(dir: &Path, kind: &str) {
 }
 
 fn assert_torn_down(dir: &Path) {
-    let ev = events(dir);
+    let ev = sim_support::events(dir);
     assert!(
         ev.iter()
             .any(|t| t.contains("disabled") || t.contains("teardown problems")),
@@ -182,7 +165,7 @@ fn default_unit_passes_and_its_log_reanalyses_identically() {
             .unwrap()
             .contains("[eps_theta]")
     );
-    assert_log_healthy_with_measurements(&dir);
+    sim_support::assert_log_healthy_with_measurements(&dir);
     assert_torn_down(&dir);
     // An instrument left at its station is turned back onto a target it read there by the run
     // itself (AUT_MakePositioning, RPC 9027), on the simulated bench as on a real one.
@@ -299,8 +282,8 @@ fn signalled(signals: &[&str], console_gone: bool) {
     };
     assert_eq!(report(&dir)["verdict"], "ABORTED");
     assert_stop_kind(&dir, "aborted");
-    assert_log_healthy_with_measurements(&dir);
-    let ev = events(&dir);
+    sim_support::assert_log_healthy_with_measurements(&dir);
+    let ev = sim_support::events(&dir);
     assert!(
         ev.iter()
             .any(|t| t.ends_with("parked; disabled ins_azimuth, star_azimuth, star_pitch")),
@@ -342,7 +325,7 @@ fn faulted(fault: &str) -> (serde_json::Value, String, PathBuf, tempfile::TempDi
     assert!(out.contains("VERDICT: ERROR"), "{out}");
     let r = report(&dir);
     assert_eq!(r["verdict"], "ERROR");
-    assert_log_healthy_with_measurements(&dir);
+    sim_support::assert_log_healthy_with_measurements(&dir);
     assert_torn_down(&dir);
     (r, out, dir, tmp)
 }
@@ -354,27 +337,6 @@ fn a_theodolite_that_stops_answering_ends_in_error() {
     assert_stop_kind(&dir, "theodolite_timeout");
     let why = r["header"]["stop_reason"].as_str().unwrap();
     assert!(why.contains("theodolite T1"), "{why}\n{out}");
-}
-
-#[test]
-fn a_drive_fault_ends_in_error() {
-    let (r, out, dir, _tmp) =
-        faulted("kind = \"drive_fault\"\nafter_moves = 20\naxis = \"ins_azimuth\"");
-    assert_stop_kind(&dir, "drive_fault");
-    let why = r["header"]["stop_reason"].as_str().unwrap();
-    // The message names the axis and what the drive reported (the simulated stall is a
-    // following error), with what to check.
-    assert!(why.contains("axis ins_azimuth"), "{why}\n{out}");
-    assert!(why.contains("following error: "), "{why}\n{out}");
-}
-
-#[test]
-fn heartbeat_loss_ends_in_error() {
-    let (r, out, dir, _tmp) =
-        faulted("kind = \"heartbeat_loss\"\nafter_moves = 20\naxis = \"star_pitch\"");
-    assert_stop_kind(&dir, "heartbeat_lost");
-    let why = r["header"]["stop_reason"].as_str().unwrap();
-    assert!(why.contains("star_pitch"), "{why}\n{out}");
 }
 
 #[test]
@@ -953,7 +915,7 @@ fn an_operator_who_repeats_one_step_and_skips_another_is_recorded_and_reanalysed
         .collect();
     assert!(!not_measured.is_empty(), "{}", e["requirements"]);
     assert!(not_measured.iter().all(|q| q["outcome"] == "ERROR"));
-    assert_log_healthy_with_measurements(&dir);
+    sim_support::assert_log_healthy_with_measurements(&dir);
     assert_torn_down(&dir);
 
     let a = Command::new(bin())

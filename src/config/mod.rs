@@ -451,6 +451,27 @@ pub struct SimConfig {
     pub fault: Option<SimFault>,
     /// How the simulated operator answers (for testing the repeat and skip paths).
     pub operator: SimOperator,
+    /// How the run reaches the simulated devices.
+    pub transport: SimTransport,
+    /// The simulated operator and instruments take the bench's configured times (`[bench_time]`
+    /// set-up, re-level and INS adjustment; each theodolite's `measure_s`, `face_change_s` and,
+    /// for a manual one, `positioning_s`), run `time_scale` times faster like the motion. By
+    /// default (false) the operator acts at once and the instruments measure at once and turn at
+    /// their motor's rate, so a simulated run spends its time on motion, turning and the wire.
+    pub paced: bool,
+}
+
+/// How a run reaches the simulated devices.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SimTransport {
+    /// Each theodolite on its own pseudo-terminal and the drives behind an emulated SLCAN
+    /// adapter on another, opened like a real bench's serial ports.
+    #[default]
+    Pty,
+    /// In the run's own process: in-memory byte pipes and an in-memory CAN bus, the same
+    /// devices and bytes without an operating-system transport (tests on a virtual clock).
+    Memory,
 }
 
 /// The simulated operator's answers: by default "done" to every prompt, having done the task.
@@ -472,12 +493,28 @@ pub struct SimFault {
     pub kind: SimFaultKind,
     /// It fails after this many shaft moves.
     pub after_moves: u32,
+    /// When, after those moves: at the start of the next move (`"move"`, the default, so during
+    /// it), or as soon as the last of them has settled (`"reading"`, while the instruments read
+    /// at that position).
+    #[serde(default)]
+    pub at: SimFaultAt,
     /// The theodolite (for `theodolite_silent`).
     #[serde(default)]
     pub instrument: Option<String>,
     /// The axis (for `drive_fault` and `heartbeat_loss`): ins_azimuth, star_azimuth, star_pitch.
     #[serde(default)]
     pub axis: Option<ShaftId>,
+}
+
+/// When an injected fault strikes.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SimFaultAt {
+    /// At the start of the next move.
+    #[default]
+    Move,
+    /// Once the last counted move has settled, while the instruments read.
+    Reading,
 }
 
 /// Kinds of injected fault.
@@ -503,6 +540,8 @@ impl Default for SimConfig {
             instrument: SimInstrument::default(),
             fault: None,
             operator: SimOperator::default(),
+            transport: SimTransport::Pty,
+            paced: false,
         }
     }
 }

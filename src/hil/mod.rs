@@ -381,7 +381,7 @@ where
                 .theodolites
                 .get_mut(&name)
                 .ok_or_else(|| BenchError::station(&name, station, StationError::NotConnected))?;
-            let t0 = std::time::Instant::now();
+            let t0 = tokio::time::Instant::now();
             let mut turner = FaceTurner {
                 operator: self.operator.as_mut(),
                 record: &mut self.record,

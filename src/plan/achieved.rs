@@ -16,11 +16,24 @@ pub fn figures(
 ) -> Result<PlanFigures, SigmaError> {
     let plan = PlanReport::new(cfg)?;
     let time_basis = match &cfg.sim {
-        Some(sim) if sim.time_scale != 1.0 => format!(
-            "predicted: real hardware; achieved: this run's wall time on the simulated bench, whose motion and settling ran {}× faster than real time",
-            sim.time_scale
-        ),
-        Some(_) => "predicted: real hardware; achieved: this run's wall time on the simulated bench at real speed".into(),
+        Some(sim) => {
+            let speed = if sim.time_scale == 1.0 {
+                "at real speed".to_string()
+            } else {
+                format!(
+                    "whose motion and settling ran {}× faster than real time",
+                    sim.time_scale
+                )
+            };
+            let who = if sim.paced {
+                "its operator and instruments taking the configured times"
+            } else {
+                "its operator acting and its instruments measuring at once"
+            };
+            format!(
+                "predicted: real hardware; achieved: this run's time on the simulated bench {speed}, {who}"
+            )
+        }
         None => "predicted and achieved: bench time on this bench".into(),
     };
     let steps = plan

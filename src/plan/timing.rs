@@ -104,25 +104,34 @@ impl Breakdown {
     }
 }
 
-/// The configuration whose plan times the simulated bench (`backend = "sim"`): the simulated
-/// operator acts at once, the simulated instruments turn at their motor rate and measure at
-/// once, motion runs `sim.time_scale` times faster and the run shortens the settle dwell by the
-/// same factor (to no less than 2 ms); the wire (emulated at the configured baud rate) is not
-/// scaled. `None` without a `[sim]` table.
+/// The configuration whose plan times the simulated bench (`backend = "sim"`): motion runs
+/// `sim.time_scale` times faster and the run shortens the settle dwell by the same factor (to no
+/// less than 2 ms); the wire (emulated at the configured baud rate) is not scaled. By default the
+/// simulated operator acts at once and the simulated instruments turn at their motor rate and
+/// measure at once; with `sim.paced` both take the configured times, `time_scale` times faster.
+/// `None` without a `[sim]` table.
 pub fn as_simulated(cfg: &BenchConfig) -> Option<BenchConfig> {
-    let scale = cfg.sim.as_ref()?.time_scale.max(1.0);
+    let sim = cfg.sim.as_ref()?;
+    let scale = sim.time_scale.max(1.0);
     let device = shaftcal_sim::geocom::TheodoliteConfig::default();
     let mut c = cfg.clone();
-    c.bench_time.setup_s = 0.0;
-    c.bench_time.relevel_s = 0.0;
-    c.bench_time.adjust_ins_s = 0.0;
+    let bt = &mut c.bench_time;
+    for s in [&mut bt.setup_s, &mut bt.relevel_s, &mut bt.adjust_ins_s] {
+        *s = if sim.paced { *s / scale } else { 0.0 };
+    }
     for t in c.theodolites.values_mut() {
-        // A face change turns both circles by 180° at the slew rate, then settles.
-        t.face_change_s =
-            (std::f64::consts::PI / device.slew_rate.max(1e-9) + device.settle_time) / scale;
-        t.measure_s = device.measure_time / scale;
-        // The run sets each station on its target through the (simulated) operator.
-        t.positioning_s = 0.0;
+        if sim.paced {
+            t.face_change_s /= scale;
+            t.measure_s /= scale;
+            t.positioning_s /= scale;
+        } else {
+            // A face change turns both circles by 180° at the slew rate, then settles.
+            t.face_change_s =
+                (std::f64::consts::PI / device.slew_rate.max(1e-9) + device.settle_time) / scale;
+            t.measure_s = device.measure_time / scale;
+            // The simulated operator sets each station on its target at once.
+            t.positioning_s = 0.0;
+        }
     }
     for a in [
         &mut c.axes.ins_azimuth,

@@ -22,7 +22,7 @@ pub mod signals;
 pub mod sweep;
 
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant, SystemTime};
+use std::time::{Duration, SystemTime};
 
 use futures::FutureExt as _;
 use sha2::{Digest, Sha256};
@@ -129,7 +129,8 @@ pub async fn run(config_path: &Path, opts: RunOptions) -> Result<RunSummary, Run
     // From here to the end of the process SIGINT, SIGTERM and SIGHUP are ours: none of them can
     // kill the process half-way through the teardown.
     let mut shutdown = Shutdown::install().map_err(RunError::Signals)?;
-    let t0 = Instant::now();
+    // The tokio clock, like every bench time of the run (on a paused clock, virtual).
+    let t0 = tokio::time::Instant::now();
     let mut cfg = BenchConfig::from_file(config_path)?;
     if let Some(serial) = &opts.serial {
         let ok = (1..=64).contains(&serial.len())

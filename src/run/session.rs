@@ -8,15 +8,15 @@ use std::time::Duration;
 
 use tokio::sync::Mutex;
 
-use super::connect::{ConnectError, check_instrument, client_options, open_can};
-use super::devices::{self, Devices};
+use super::connect::{ConnectError, check_instrument, client_options};
+use super::devices::{self, Devices, TheodoliteLink};
 use super::guard::{DriveError, DriveGuard, TeardownReport};
 use super::link::{InMotion, LinkWatch};
 use super::motion::GimbalMotion;
 use super::record::{angle_record, exchange_record, hex};
 use crate::canopen::master::{Master, MasterTasks};
 use crate::config::{BenchConfig, CanTransport};
-use crate::geocom::{Client, InstrumentInfo, Port};
+use crate::geocom::{Client, InstrumentInfo};
 use crate::gimbal::ShaftId;
 use crate::hil::{BenchRecord, HilBench};
 use crate::procedure::bench::BenchError;
@@ -24,7 +24,7 @@ use crate::record::{self, Recorder};
 use crate::simbench::fault::FaultInjection;
 
 /// The bench as a run drives it.
-pub(crate) type RunBench = HilBench<Port, FaultInjection<GimbalMotion>>;
+pub(crate) type RunBench = HilBench<TheodoliteLink, FaultInjection<GimbalMotion>>;
 
 /// Everything connected for a run.
 #[derive(Default)]
@@ -52,14 +52,18 @@ impl Session {
         let devices = self.devices.insert(devices::open(cfg)?);
         let mut clients = BTreeMap::new();
         for (name, t) in &cfg.theodolites {
-            let port = devices.theodolite_port(name, t);
+            let port = devices.theodolite_address(name, t);
             let failed = |identify, source| ConnectError::Theodolite {
                 name: name.clone(),
                 port: port.clone(),
                 identify,
                 source,
             };
-            let mut c = Client::open(&port, t.baud, client_options(t))
+            let link = devices
+                .open_theodolite(name, t)
+                .await
+                .map_err(|e| failed(false, e))?;
+            let mut c = Client::connect(link, client_options(t))
                 .await
                 .map_err(|e| failed(false, e))?;
             let info = c.identify().await.map_err(|e| failed(true, e))?;
@@ -68,8 +72,7 @@ impl Session {
             self.ports.insert(name.clone(), port);
             clients.insert(name.clone(), c);
         }
-        let slcan_path = devices.slcan_port();
-        let (master, tasks) = open_can(cfg, slcan_path.as_deref()).await?;
+        let (master, tasks) = devices.open_can(cfg).await?;
         self.master = Some((master.clone(), tasks));
         // Every CAN frame into the log.
         let frames = recorder.channel::<record::messages::CanFrame>()?;

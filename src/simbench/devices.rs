@@ -194,24 +194,24 @@ fn drive(shaft: ShaftId, a: &AxisConfig, name: &str, time_scale: f64, serial: u3
 /// Start the simulated devices of `cfg` on pseudo-terminals. Must be called inside a tokio
 /// runtime.
 pub fn start(cfg: &BenchConfig) -> Result<SimDevices, StartError> {
-    let parts = Parts::new(cfg)?;
+    let parts = Parts::new(cfg);
     let (path, h) =
         serve_slcan_pty_with_clock(parts.bus.clone(), parts.shafts.clone(), parts.clock.clone())
             .map_err(StartError::Pty)?;
-    Ok(parts.with_can(Some(SimCan {
+    parts.on_ptys(Some(SimCan {
         endpoint: CanEndpoint::Slcan(path),
         control: h.control,
         tasks: vec![h.task.abort_handle()],
-    })))
+    }))
 }
 
 /// Start the simulated devices of `cfg` reachable as `opts` says (`shaftcal sim serve`).
 pub async fn start_with(cfg: &BenchConfig, opts: &DeviceOptions) -> Result<SimDevices, StartError> {
     let mut devices = match &opts.drives {
         DriveTransport::Slcan => start(cfg)?,
-        DriveTransport::External => Parts::new(cfg)?.with_can(None),
+        DriveTransport::External => Parts::new(cfg).on_ptys(None)?,
         DriveTransport::SocketCan(iface) => {
-            let parts = Parts::new(cfg)?;
+            let parts = Parts::new(cfg);
             let sock = crate::can::socketcan::SocketCanBus::open(iface).map_err(|source| {
                 StartError::SocketCan {
                     iface: iface.clone(),
@@ -224,11 +224,11 @@ pub async fn start_with(cfg: &BenchConfig, opts: &DeviceOptions) -> Result<SimDe
                 parts.clock.clone(),
             );
             let bridge = crate::can::sim::attach(sock, link);
-            parts.with_can(Some(SimCan {
+            parts.on_ptys(Some(SimCan {
                 endpoint: CanEndpoint::SocketCan(iface.clone()),
                 control,
                 tasks: vec![drives.abort_handle(), bridge.abort_handle()],
-            }))
+            }))?
         }
     };
     if let Some(base) = opts.tcp {
@@ -251,18 +251,19 @@ pub async fn start_with(cfg: &BenchConfig, opts: &DeviceOptions) -> Result<SimDe
     Ok(devices)
 }
 
-/// Everything but the drives' transport: the world, the clock, the theodolites on their
-/// pseudo-terminals and the drives' configuration.
-struct Parts {
-    world: World,
-    shafts: ShaftState,
-    clock: SimClock,
-    theodolites: BTreeMap<String, PtyServer>,
-    bus: BusConfig,
+/// The simulated devices before any transport: the world, the clock, the theodolites and the
+/// drives' configuration. On pseudo-terminals ([`start`]) or in memory
+/// ([`super::memory::start`]).
+pub(super) struct Parts {
+    pub(super) world: World,
+    pub(super) shafts: ShaftState,
+    pub(super) clock: SimClock,
+    pub(super) theodolites: BTreeMap<String, SimTheodolite>,
+    pub(super) bus: BusConfig,
 }
 
 impl Parts {
-    fn new(cfg: &BenchConfig) -> Result<Self, StartError> {
+    pub(super) fn new(cfg: &BenchConfig) -> Self {
         let sim = cfg.sim.clone().unwrap_or_default();
         let world = World::new(cfg);
         let shafts = ShaftState::default();
@@ -271,7 +272,16 @@ impl Parts {
         let mut theodolites = BTreeMap::new();
         for (k, (name, t)) in cfg.theodolites.iter().enumerate() {
             let errors = world.instruments.get(name).cloned().unwrap_or_default();
-            let base = TheodoliteConfig::default();
+            let mut base = TheodoliteConfig::default();
+            if sim.paced {
+                // The configured instrument: a face change (180° at the slew rate, then the
+                // settling) takes `face_change_s`, an angle measurement `measure_s`.
+                let turn = t.face_change_s - base.settle_time;
+                if turn > 0.0 {
+                    base.slew_rate = std::f64::consts::PI / turn;
+                }
+                base.measure_time = t.measure_s;
+            }
             let tc = TheodoliteConfig {
                 identity: Identity {
                     serial: 362_514 + k as u32,
@@ -289,7 +299,7 @@ impl Parts {
                 ..base
             };
             let t = SimTheodolite::with_clock(tc, shafts.clone(), clock.clone());
-            theodolites.insert(name.clone(), serve_pty_with(t).map_err(StartError::Pty)?);
+            theodolites.insert(name.clone(), t);
         }
         let a = &cfg.axes;
         let bus = BusConfig {
@@ -318,23 +328,28 @@ impl Parts {
             ],
             tick_ms: 1.0,
         };
-        Ok(Parts {
+        Parts {
             world,
             shafts,
             clock,
             theodolites,
             bus,
-        })
+        }
     }
 
-    fn with_can(self, can: Option<SimCan>) -> SimDevices {
-        SimDevices {
+    /// Each theodolite on its own pseudo-terminal, the drives on `can`.
+    fn on_ptys(self, can: Option<SimCan>) -> Result<SimDevices, StartError> {
+        let mut theodolites = BTreeMap::new();
+        for (name, t) in self.theodolites {
+            theodolites.insert(name, serve_pty_with(t).map_err(StartError::Pty)?);
+        }
+        Ok(SimDevices {
             world: Arc::new(Mutex::new(self.world)),
             shafts: self.shafts,
             clock: self.clock,
-            theodolites: self.theodolites,
+            theodolites,
             tcp: BTreeMap::new(),
             can,
-        }
+        })
     }
 }

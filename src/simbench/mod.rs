@@ -7,6 +7,7 @@ pub mod control;
 pub mod devices;
 pub mod direct;
 pub mod fault;
+pub mod memory;
 pub mod operator;
 pub mod scenario;
 pub mod serve;

@@ -1,6 +1,7 @@
 //! The simulated operator: does each task on the simulated bench (sets the simulated
 //! instruments up, turns a manual one to its other face, adjusts the simulated INS) and answers
-//! "done", or "repeat"/"skip" at the tasks `[sim.operator]` names.
+//! "done", or "repeat"/"skip" at the tasks `[sim.operator]` names; with `[sim] paced` it takes
+//! the bench's configured time for each task.
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex, PoisonError};
@@ -20,6 +21,29 @@ pub struct SimOperator {
     view: InView,
     /// Tasks answered with "repeat" or "skip" instead of being done.
     requests: BTreeMap<u32, StepRequest>,
+    /// With `[sim] paced`: the bench's times, and how much faster the simulation runs.
+    pace: Option<Pace>,
+}
+
+/// The configured times the simulated operator takes (`[sim] paced`).
+struct Pace {
+    bench: crate::config::bench_time::BenchTime,
+    theodolites: BTreeMap<String, crate::config::TheodoliteConfig>,
+    time_scale: f64,
+}
+
+impl Pace {
+    /// How long `task` takes at the bench, s (the plan's figure for it).
+    fn seconds(&self, task: &Task<'_>) -> f64 {
+        let t = |name: &str| self.theodolites.get(name);
+        match task {
+            Task::SetUp { .. } => self.bench.setup_s,
+            Task::Point { instrument, .. } => t(instrument).map_or(0.0, |t| t.positioning_s),
+            Task::Relevel { .. } => self.bench.relevel_s,
+            Task::TurnFace { instrument, .. } => t(instrument).map_or(0.0, |t| t.face_change_s),
+            Task::AdjustIns(_) => self.bench.adjust_ins_s,
+        }
+    }
 }
 
 impl SimOperator {
@@ -35,11 +59,17 @@ impl SimOperator {
             requests.extend(o.repeat_at.iter().map(|&k| (k, StepRequest::Repeat)));
             requests.extend(o.skip_at.iter().map(|&k| (k, StepRequest::Skip)));
         }
+        let pace = cfg.sim.as_ref().filter(|s| s.paced).map(|s| Pace {
+            bench: cfg.bench_time.clone(),
+            theodolites: cfg.theodolites.clone(),
+            time_scale: s.time_scale.max(1.0),
+        });
         SimOperator {
             world,
             instruments,
             view: InView::of(cfg),
             requests,
+            pace,
         }
     }
 
@@ -84,13 +114,22 @@ impl Operator for SimOperator {
         task: Task<'_>,
         _prompt: String,
     ) -> BoxFuture<'static, Result<Answer, BenchError>> {
-        let answer = match self.requests.get(&number) {
-            Some(&r) => r.into(),
+        let (answer, took) = match self.requests.get(&number) {
+            Some(&r) => (r.into(), 0.0),
             None => {
+                let took = self
+                    .pace
+                    .as_ref()
+                    .map_or(0.0, |p| p.seconds(&task) / p.time_scale);
                 self.act(task);
-                Answer::Done
+                (Answer::Done, took)
             }
         };
-        Box::pin(std::future::ready(Ok(answer)))
+        Box::pin(async move {
+            if took > 0.0 {
+                tokio::time::sleep(std::time::Duration::from_secs_f64(took)).await;
+            }
+            Ok(answer)
+        })
     }
 }

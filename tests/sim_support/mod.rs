@@ -151,3 +151,23 @@ pub fn assert_prompts_follow_the_plan(
     assert_eq!(set_ups, plan["plan"]["setups"].as_array().unwrap().len());
     plan
 }
+
+/// The texts of the procedure events in the log of run folder `dir`.
+pub fn events(dir: &std::path::Path) -> Vec<String> {
+    shaftcal::record::read_messages(dir.join("run.mcap"), "/procedure/event")
+        .unwrap()
+        .into_iter()
+        .filter_map(|m| m.payload["text"].as_str().map(String::from))
+        .collect()
+}
+
+/// The log of run folder `dir` is healthy and holds measurements; how many.
+pub fn assert_log_healthy_with_measurements(dir: &std::path::Path) -> usize {
+    let doctor = shaftcal::record::doctor(dir.join("run.mcap")).unwrap();
+    assert!(doctor.is_healthy(), "{doctor}");
+    let n = shaftcal::record::read_messages(dir.join("run.mcap"), "/procedure/measurement")
+        .unwrap()
+        .len();
+    assert!(n > 0, "no measurement in the log");
+    n
+}

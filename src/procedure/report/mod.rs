@@ -11,7 +11,8 @@ mod junit;
 pub(crate) mod notation;
 
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+// The tokio clock: a run on a paused (virtual) clock reports its simulated bench time.
+use tokio::time::Instant;
 
 use serde::Serialize;
 

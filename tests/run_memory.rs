@@ -1,0 +1,230 @@
+//! The whole run in this test's process on virtual time (`[sim] transport = "memory"` on a paused
+//! tokio clock): connect, every step, teardown, evaluation, reports and log, over in-memory byte
+//! pipes to the simulated theodolites and the in-memory CAN bus to the simulated drives, the same
+//! GeoCOM and CANopen bytes as on pseudo-terminals. The fault cases end as their stop kind says,
+//! with the measurements so far in a readable log and the drives torn down. Exit codes, signals
+//! and real pseudo-terminals stay in the process-level tests (`tests/run_sim.rs`).
+//!
+//! The results database is not reached on the paused clock (the sqlite pool's connect timeout is
+//! a tokio timer, which a paused clock runs out while the database's own thread opens the file),
+//! so these runs keep their record in `results-pending.json` and warn, as a run does when its
+//! database is away; storing is tested by the process-level runs and `tests/results*.rs`.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use shaftcal::procedure::bench::StopKind;
+use shaftcal::procedure::requirements::Verdict;
+use shaftcal::run::{RunOptions, RunSummary, run};
+
+mod sim_support;
+
+fn default_config() -> String {
+    std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("bench-configs/default.toml"),
+    )
+    .unwrap()
+}
+
+/// The default bench in memory, with `extra` tables appended.
+fn in_memory(extra: &str) -> String {
+    let text = default_config();
+    let with = text.replacen(
+        "\n[sim]\n",
+        "\n[sim]\ntransport = \"memory\"                        # in this process\n",
+        1,
+    );
+    assert_ne!(with, text, "default.toml has a [sim] table");
+    format!("{with}\n{extra}\n")
+}
+
+/// Run `config` in process on the paused clock; the summary, the config's path and the folder
+/// that holds both.
+async fn run_in_memory(config: &str) -> (RunSummary, PathBuf, tempfile::TempDir) {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("bench.toml");
+    std::fs::write(&cfg, config).unwrap();
+    let wall = Instant::now();
+    let virtual_start = tokio::time::Instant::now();
+    let summary = run(
+        &cfg,
+        RunOptions {
+            out: Some(tmp.path().to_path_buf()),
+            ..RunOptions::default()
+        },
+    )
+    .await
+    .unwrap();
+    eprintln!(
+        "{:?} run in {:.1} s of virtual time, {:.1} s of wall time",
+        summary.stop_kind,
+        virtual_start.elapsed().as_secs_f64(),
+        wall.elapsed().as_secs_f64()
+    );
+    (summary, cfg, tmp)
+}
+
+/// The log is healthy and holds measurements; the teardown is in it and says `teardown`.
+fn assert_log_healthy_and_torn_down(dir: &Path, teardown: &str) {
+    sim_support::assert_log_healthy_with_measurements(dir);
+    let ev = sim_support::events(dir);
+    let record = ev
+        .iter()
+        .find(|t| t.contains("disabled "))
+        .unwrap_or_else(|| panic!("no teardown record: {ev:?}"));
+    assert!(record.contains(teardown), "{record}");
+}
+
+fn report(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
+}
+
+#[tokio::test(start_paused = true)]
+async fn the_default_unit_passes_in_process_on_virtual_time() {
+    let (s, cfg, _tmp) = run_in_memory(&in_memory("")).await;
+    assert_eq!(s.verdict, Verdict::Pass, "{:?}", s.evaluation.problems);
+    assert_eq!(s.stop_kind, StopKind::Completed);
+    assert_log_healthy_and_torn_down(&s.dir, ALL_PARKED);
+    let tasks: Vec<String> = sim_support::events(&s.dir)
+        .into_iter()
+        .filter(|t| t.contains("operator task "))
+        .collect();
+    sim_support::assert_prompts_follow_the_plan(env!("CARGO_BIN_EXE_shaftcal"), &cfg, &tasks);
+    let r = report(&s.dir);
+    assert_eq!(r["verdict"], "PASS");
+    assert_eq!(r["header"]["stop_kind"], "completed");
+    // The instruments were reached in memory, and the log says so.
+    let ports = &r["header"]["instruments"]["ports"];
+    assert_eq!(ports["T1"], "memory:T1", "{}", r["header"]);
+    // The CANopen traffic went over the in-memory bus like over SLCAN: every frame in the log.
+    let frames = shaftcal::record::read_messages(s.dir.join("run.mcap"), "/can/frames")
+        .unwrap()
+        .len();
+    assert!(frames > 1000, "{frames} CAN frames");
+}
+
+/// Every axis parked and disabled, without a problem.
+const ALL_PARKED: &str = "quick-stopped ins_azimuth, star_azimuth, star_pitch; parked; disabled ins_azimuth, star_azimuth, star_pitch";
+
+/// Runs `fault` (a `[sim.fault]` body) in process: it ends ERROR with `kind`, the teardown
+/// record saying `teardown`; the reason.
+async fn faulted(fault: &str, kind: StopKind, teardown: &str) -> String {
+    let (s, _cfg, _tmp) = run_in_memory(&in_memory(&format!("[sim.fault]\n{fault}"))).await;
+    assert_eq!(s.verdict, Verdict::Error, "{:?}", s.stop_reason);
+    assert_eq!(s.stop_kind, kind, "{:?}", s.stop_reason);
+    assert_log_healthy_and_torn_down(&s.dir, teardown);
+    let r = report(&s.dir);
+    assert_eq!(r["verdict"], "ERROR");
+    assert_eq!(r["header"]["stop_kind"], kind.as_str());
+    s.stop_reason.unwrap_or_default()
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_theodolite_that_stops_answering_ends_in_error() {
+    let why = faulted(
+        "kind = \"theodolite_silent\"\nafter_moves = 20\ninstrument = \"T1\"",
+        StopKind::TheodoliteTimeout,
+        ALL_PARKED,
+    )
+    .await;
+    assert!(why.contains("theodolite T1"), "{why}");
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_drive_fault_ends_in_error() {
+    let why = faulted(
+        "kind = \"drive_fault\"\nafter_moves = 20\naxis = \"ins_azimuth\"",
+        StopKind::DriveFault,
+        // The stalled shaft cannot be parked; it is disabled with the others.
+        "not parked; disabled ins_azimuth, star_azimuth, star_pitch; teardown problems: park: ins_azimuth: following error",
+    )
+    .await;
+    // The message names the axis and what the drive reported (the simulated stall is a
+    // following error), with what to check.
+    assert!(why.contains("axis ins_azimuth"), "{why}");
+    assert!(why.contains("following error: "), "{why}");
+}
+
+#[tokio::test(start_paused = true)]
+async fn heartbeat_loss_ends_in_error() {
+    let why = faulted(
+        "kind = \"heartbeat_loss\"\nafter_moves = 20\naxis = \"star_pitch\"",
+        StopKind::HeartbeatLost,
+        // Nothing more is sent to the lost drive; the others stop at once and are disabled.
+        "quick-stopped ins_azimuth, star_azimuth; not parked; disabled ins_azimuth, star_azimuth; star_pitch skipped (heartbeat lost)",
+    )
+    .await;
+    assert!(why.contains("star_pitch"), "{why}");
+}
+
+/// A drive lost between moves, while an instrument reads at the position the last move reached
+/// (at real speed, so that the two-face reading takes seconds): the reading is abandoned, the
+/// run stops with the lost drive named, nothing more goes to it, the others stop.
+#[tokio::test(start_paused = true)]
+async fn heartbeat_loss_while_an_instrument_reads_abandons_the_reading() {
+    let text = in_memory(
+        "[sim.fault]\nkind = \"heartbeat_loss\"\nafter_moves = 20\nat = \"reading\"\naxis = \"star_pitch\"",
+    )
+    .replacen("time_scale = 50.0", "time_scale = 1.0", 1);
+    let (s, _cfg, _tmp) = run_in_memory(&text).await;
+    assert_eq!(s.verdict, Verdict::Error, "{:?}", s.stop_reason);
+    assert_eq!(s.stop_kind, StopKind::HeartbeatLost, "{:?}", s.stop_reason);
+    let why = s.stop_reason.unwrap_or_default();
+    assert!(why.contains("axis star_pitch: heartbeat lost"), "{why}");
+    assert_log_healthy_and_torn_down(
+        &s.dir,
+        "quick-stopped ins_azimuth, star_azimuth; not parked; disabled ins_azimuth, star_azimuth; star_pitch skipped (heartbeat lost)",
+    );
+    // The 20th move reached its position and the run stopped there, in the reading: nothing was
+    // measured at that position, and no 21st move was commanded.
+    let log = s.dir.join("run.mcap");
+    let status = shaftcal::record::read_messages(&log, "/axis/status").unwrap();
+    let last = &status.last().unwrap().payload;
+    assert_eq!(last["target_reached"], true, "{last}");
+    let reached = last["actual_deg"].as_f64().unwrap();
+    let measured = shaftcal::record::read_messages(&log, "/procedure/measurement").unwrap();
+    let at = |m: &shaftcal::record::RecordedMessage| m.payload["shafts_deg"][0].as_f64().unwrap();
+    assert!(!measured.is_empty());
+    assert!(
+        measured.iter().all(|m| (at(m) - reached).abs() > 1e-3),
+        "a measurement at {reached}° although the run stopped in that reading"
+    );
+}
+
+/// At real speed (`time_scale = 1`) with the simulated operator and instruments taking the
+/// configured times (`paced`), the run takes the bench time `shaftcal plan` predicts for real
+/// hardware: the whole run within 5 %. On the paused clock the run's own computing takes no
+/// time, so this compares the model of the bench time (motion profiles, settling, face changes,
+/// measuring, wire, operator) with the simulated devices that keep those times themselves.
+#[tokio::test(start_paused = true)]
+async fn a_paced_run_at_real_speed_takes_the_predicted_bench_time() {
+    let text = in_memory("").replacen("time_scale = 50.0", "time_scale = 1.0\npaced = true", 1);
+    let (s, _cfg, _tmp) = run_in_memory(&text).await;
+    assert_eq!(s.verdict, Verdict::Pass, "{:?}", s.evaluation.problems);
+    let plan = &report(&s.dir)["header"]["plan"];
+    let predicted = plan["predicted_sequential_s"].as_f64().unwrap();
+    let steps = plan["steps"].as_array().unwrap();
+    let achieved: f64 = steps.iter().filter_map(|s| s["achieved_s"].as_f64()).sum();
+    for st in steps {
+        eprintln!(
+            "{:<24} predicted {:>8.1} s, achieved {:>8.1} s",
+            st["step"].as_str().unwrap_or(""),
+            st["predicted_s"].as_f64().unwrap_or(0.0),
+            st["achieved_s"].as_f64().unwrap_or(0.0)
+        );
+    }
+    eprintln!(
+        "predicted {predicted:.1} s, achieved {achieved:.1} s in the steps, {:.1} s in all",
+        s.wall.as_secs_f64()
+    );
+    assert!(
+        (achieved / predicted - 1.0).abs() < 0.05,
+        "predicted {predicted:.1} s, achieved {achieved:.1} s"
+    );
+    assert!(
+        plan["time_basis"]
+            .as_str()
+            .unwrap()
+            .contains("at real speed")
+    );
+}
