@@ -55,13 +55,21 @@ fn sim_serve_names_its_devices_and_serves_until_stdin_closes() {
             .iter()
             .map(|n| shaftcal::canopen::NodeId::new(*n).unwrap())
             .collect();
+        // The simulated adapter, opened as `shaftcal check` opens a configured one.
+        let bus =
+            shaftcal::can::slcan::SlcanBus::open_serial(&can, shaftcal::can::slcan::Bitrate::M1)
+                .await
+                .expect("the SLCAN adapter opens");
         let reports = tokio::time::timeout(
             Duration::from_secs(20),
-            shaftcal::canopen::probe::probe_slcan(&can, &nodes),
+            shaftcal::canopen::probe::probe(
+                bus,
+                &nodes,
+                shaftcal::canopen::master::MasterConfig::default(),
+            ),
         )
         .await
-        .expect("probe in time")
-        .expect("the SLCAN adapter opens");
+        .expect("probe in time");
         for r in &reports {
             assert_eq!(r.device_type, Some(0x0002_0192), "{r:?}");
         }

@@ -166,19 +166,3 @@ pub async fn probe<B: CanBus>(bus: B, nodes: &[NodeId], config: MasterConfig) ->
     tasks.shutdown().await;
     out
 }
-
-/// `shaftcal probe` on an SLCAN adapter at `path` (serial port or pseudo-terminal), 1 Mbit/s.
-pub async fn probe_slcan(
-    path: &str,
-    nodes: &[NodeId],
-) -> Result<Vec<NodeReport>, crate::can::BusError> {
-    let bus =
-        crate::can::slcan::SlcanBus::open_serial(path, crate::can::slcan::Bitrate::M1).await?;
-    Ok(probe(bus, nodes, MasterConfig::default()).await)
-}
-
-/// `shaftcal probe` on a SocketCAN interface (for example `can0`).
-pub async fn probe_socketcan(ifname: &str, nodes: &[NodeId]) -> std::io::Result<Vec<NodeReport>> {
-    let bus = crate::can::socketcan::SocketCanBus::open(ifname)?;
-    Ok(probe(bus, nodes, MasterConfig::default()).await)
-}
