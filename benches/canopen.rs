@@ -63,7 +63,7 @@ fn bench(c: &mut Criterion) {
         let mut cfg = BusConfig::bench(1.0);
         cfg.drives.retain(|d| d.node_id == 3);
         let (path, handle) =
-            shaftcal_sim::canopen::serve_slcan_pty(cfg, ShaftState::default()).expect("pty");
+            shaftcal_sim::slcan::serve_pty(cfg, ShaftState::default()).expect("pty");
         let bus = SlcanBus::open_serial(path.to_str().expect("utf-8 path"), Bitrate::M1)
             .await
             .expect("open");

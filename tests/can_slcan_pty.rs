@@ -12,12 +12,13 @@ use shaftcal::canopen::NodeId;
 use shaftcal::canopen::master::{Master, MasterConfig};
 use shaftcal::gimbal::{Gimbal, Rotation};
 use shaftcal_sim::bench::{ShaftId, ShaftState};
-use shaftcal_sim::canopen::{BusConfig, serve_slcan_pty};
+use shaftcal_sim::canopen::BusConfig;
+use shaftcal_sim::slcan::serve_pty;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sweep_and_turns_over_slcan_on_a_pty() {
     let shafts = ShaftState::default();
-    let (path, handle) = serve_slcan_pty(BusConfig::bench(20.0), shafts.clone()).unwrap();
+    let (path, handle) = serve_pty(BusConfig::bench(20.0), shafts.clone()).unwrap();
     let bus = SlcanBus::open_serial(path.to_str().unwrap(), Bitrate::M1)
         .await
         .unwrap();
@@ -57,7 +58,7 @@ async fn sweep_and_turns_over_slcan_on_a_pty() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn probe_over_slcan_on_a_pty() {
-    let (path, handle) = serve_slcan_pty(BusConfig::bench(1.0), ShaftState::default()).unwrap();
+    let (path, handle) = serve_pty(BusConfig::bench(1.0), ShaftState::default()).unwrap();
     let bus = SlcanBus::open_serial(path.to_str().unwrap(), Bitrate::M1)
         .await
         .unwrap();

@@ -12,7 +12,11 @@ use std::time::Duration;
 
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 
-use crate::canopen::{CanFrame, DriveLink};
+use std::path::PathBuf;
+
+use crate::bench::ShaftState;
+use crate::canopen::{BusConfig, CanFrame, DriveControl, DriveLink};
+use crate::clock::SimClock;
 
 /// Adapter behaviour.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -280,6 +284,41 @@ where
             }
         }
     }
+}
+
+/// A running simulated CAN link on a pseudo-terminal.
+#[derive(Debug)]
+pub struct PtyHandle {
+    /// Fault injection and status.
+    pub control: DriveControl,
+    /// The adapter task (ends when the drives stop or the pseudo-terminal fails).
+    pub task: tokio::task::JoinHandle<std::io::Result<()>>,
+}
+
+/// Serve the drives of `config` behind an emulated SLCAN adapter on a new pseudo-terminal.
+/// Returns the slave path (what `shaftcal` or python-can open, e.g. `/dev/pts/7`) and the
+/// handle. The pseudo-terminal stays open until the task is aborted.
+pub fn serve_pty(config: BusConfig, shafts: ShaftState) -> std::io::Result<(PathBuf, PtyHandle)> {
+    serve_pty_with_clock(config, shafts, SimClock::new())
+}
+
+/// [`serve_pty`] on the simulated clock `clock` ([`spawn_drives_with_clock`](crate::canopen::spawn_drives_with_clock)).
+pub fn serve_pty_with_clock(
+    config: BusConfig,
+    shafts: ShaftState,
+    clock: SimClock,
+) -> std::io::Result<(PathBuf, PtyHandle)> {
+    let pty = crate::pty::Pty::open()?;
+    let path = pty.path.clone();
+    let (link, control, drives) = crate::canopen::spawn_drives_with_clock(config, shafts, clock);
+    let task = tokio::spawn(async move {
+        let keepalive = pty.keepalive;
+        let r = serve(pty.master, link, AdapterOptions::default()).await;
+        drives.abort();
+        drop(keepalive);
+        r
+    });
+    Ok((path, PtyHandle { control, task }))
 }
 
 #[cfg(test)]

@@ -12,11 +12,12 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 
 use shaftcal_sim::bench::{ShaftId, ShaftState};
-use shaftcal_sim::canopen::{BusConfig, DriveConfig, DriveControl, serve_slcan_pty_with_clock};
+use shaftcal_sim::canopen::{BusConfig, DriveConfig, DriveControl};
 use shaftcal_sim::clock::SimClock;
 use shaftcal_sim::geocom::{
     Identity, PtyServer, SimTheodolite, TcpServer, TheodoliteConfig, bind_tcp, serve_pty_with,
 };
+use shaftcal_sim::slcan;
 
 use super::world::World;
 use crate::config::{AxisConfig, BenchConfig};
@@ -196,7 +197,7 @@ fn drive(shaft: ShaftId, a: &AxisConfig, name: &str, time_scale: f64, serial: u3
 pub fn start(cfg: &BenchConfig) -> Result<SimDevices, StartError> {
     let parts = Parts::new(cfg);
     let (path, h) =
-        serve_slcan_pty_with_clock(parts.bus.clone(), parts.shafts.clone(), parts.clock.clone())
+        slcan::serve_pty_with_clock(parts.bus.clone(), parts.shafts.clone(), parts.clock.clone())
             .map_err(StartError::Pty)?;
     parts.on_ptys(Some(SimCan {
         endpoint: CanEndpoint::Slcan(path),

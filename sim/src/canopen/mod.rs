@@ -6,7 +6,7 @@
 //!   shaft angle it reaches to the bench truth ([`crate::bench::ShaftState`]).
 //! * [`spawn_drives`]: runs a set of nodes on tokio time as one bus, reachable through
 //!   channels ([`DriveLink`]); [`crate::slcan`] puts that bus behind an emulated SLCAN adapter
-//!   on any byte stream or on a pseudo-terminal ([`serve_slcan_pty`]).
+//!   on any byte stream or on a pseudo-terminal ([`crate::slcan::serve_pty`]).
 //!
 //! Time: the nodes take communication time (heartbeats, event timers, SDO) from the tokio clock;
 //! motion time runs [`DriveConfig::time_scale`] times faster so sweeps can be simulated quickly.
@@ -17,7 +17,6 @@ pub mod node;
 pub mod od;
 pub mod sdo_server;
 
-use std::path::PathBuf;
 use std::time::Duration;
 
 use tokio::sync::{mpsc, oneshot};
@@ -466,45 +465,6 @@ fn follow_rate(clock: &SimClock, rate: &mut f64, nodes: &mut [DriveNode], now: D
             n.set_rate(r, now);
         }
     }
-}
-
-/// A running simulated CAN link on a pseudo-terminal.
-#[derive(Debug)]
-pub struct SlcanPtyHandle {
-    /// Fault injection and status.
-    pub control: DriveControl,
-    /// The adapter task (ends when the drives stop or the pseudo-terminal fails).
-    pub task: tokio::task::JoinHandle<std::io::Result<()>>,
-}
-
-/// Serve the drives of `config` behind an emulated SLCAN adapter on a new pseudo-terminal.
-/// Returns the slave path (what `shaftcal` or python-can open, e.g. `/dev/pts/7`) and the
-/// handle. The pseudo-terminal stays open until the task is aborted.
-pub fn serve_slcan_pty(
-    config: BusConfig,
-    shafts: ShaftState,
-) -> std::io::Result<(PathBuf, SlcanPtyHandle)> {
-    serve_slcan_pty_with_clock(config, shafts, SimClock::new())
-}
-
-/// [`serve_slcan_pty`] on the simulated clock `clock` ([`spawn_drives_with_clock`]).
-pub fn serve_slcan_pty_with_clock(
-    config: BusConfig,
-    shafts: ShaftState,
-    clock: SimClock,
-) -> std::io::Result<(PathBuf, SlcanPtyHandle)> {
-    let pty = crate::pty::Pty::open()?;
-    let path = pty.path.clone();
-    let (link, control, drives) = spawn_drives_with_clock(config, shafts, clock);
-    let task = tokio::spawn(async move {
-        let keepalive = pty.keepalive;
-        let r =
-            crate::slcan::serve(pty.master, link, crate::slcan::AdapterOptions::default()).await;
-        drives.abort();
-        drop(keepalive);
-        r
-    });
-    Ok((path, SlcanPtyHandle { control, task }))
 }
 
 #[cfg(test)]
