@@ -81,6 +81,43 @@ fn sim_serve_names_its_devices_and_serves_until_stdin_closes() {
     assert!(status.success());
 }
 
+/// `check` reaches the devices as a run does: with `[sim] transport = "memory"` the simulated
+/// bench in its own process, every instrument and drive identified there.
+#[test]
+fn check_reaches_the_simulated_bench_in_memory_as_a_run_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bench.toml");
+    let text = std::fs::read_to_string(config()).unwrap();
+    std::fs::write(
+        &path,
+        text.replacen("\n[sim]\n", "\n[sim]\ntransport = \"memory\"\n", 1),
+    )
+    .unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_shaftcal"))
+        .arg("check")
+        .arg(&path)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let lines: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 5, "{text}");
+    assert_eq!(lines[0]["port"], "memory:T1", "{text}");
+    assert_eq!(lines[0]["info"]["name"], "TM30");
+    for l in &lines[2..] {
+        assert!(l["can"].as_str().unwrap().contains("in-memory"), "{l}");
+        assert!(l["error"].is_null(), "{l}");
+    }
+}
+
 #[test]
 fn probe_reports_every_instrument_and_drive() {
     let out = Command::new(env!("CARGO_BIN_EXE_shaftcal"))

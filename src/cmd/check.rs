@@ -3,35 +3,35 @@
 use std::path::Path;
 use std::process::ExitCode;
 
-use anyhow::Context as _;
-
 use shaftcal::canopen::NodeId;
 use shaftcal::canopen::probe::probe_drive;
-use shaftcal::config::{Backend, BenchConfig};
-use shaftcal::run::connect::{can_link_name, client_options, open_can};
+use shaftcal::config::BenchConfig;
+use shaftcal::geocom::Client;
+use shaftcal::run::connect::client_options;
 
 use super::status;
 
 /// `shaftcal check CONFIG` (also `probe`): validate the configuration, then connect read-only
 /// (identify every instrument and drive: nothing enabled, nothing moved) and print one JSON line
 /// per theodolite and per drive; exit 0 when everything answered and is the device the
-/// configuration names (`serial`, `model`, `device_name`), 2 otherwise. With `backend = "sim"`
-/// the simulated bench is started in-process and checked over its pseudo-terminals.
+/// configuration names (`serial`, `model`, `device_name`), 2 otherwise. The devices are reached
+/// as a run reaches them ([`shaftcal::run::devices`]): with `backend = "sim"` the simulated bench
+/// is started in-process and checked over its pseudo-terminals (or in memory).
 pub async fn run(config: &Path) -> anyhow::Result<ExitCode> {
     let cfg = BenchConfig::from_file(config)?;
-    let devices = match cfg.backend {
-        Backend::Sim => Some(
-            shaftcal::simbench::devices::start(&cfg).context("cannot start the simulated bench")?,
-        ),
-        Backend::Hardware => None,
-    };
+    // The devices as a run reaches them (the simulated ones started for the check).
+    let devices = shaftcal::run::devices::open(&cfg)?;
     let mut all_ok = true;
     for (name, t) in &cfg.theodolites {
-        let port = match &devices {
-            Some(d) => d.theodolites[name].path.display().to_string(),
-            None => t.port.clone().unwrap_or_default(),
+        let port = devices.theodolite_address(name, t);
+        let identified = async {
+            let link = devices.open_theodolite(name, t).await?;
+            Client::connect(link, client_options(t))
+                .await?
+                .identify()
+                .await
         };
-        match shaftcal::geocom::probe(&port, t.baud, client_options(t)).await {
+        match identified.await {
             Ok(info) => match shaftcal::run::connect::check_instrument(name, &port, t, &info) {
                 Ok(()) => {
                     emit(&serde_json::json!({"theodolite": name, "port": port, "info": info}))
@@ -51,12 +51,8 @@ pub async fn run(config: &Path) -> anyhow::Result<ExitCode> {
             }
         }
     }
-    let slcan_path = devices
-        .as_ref()
-        .and_then(|d| d.slcan_path())
-        .map(|p| p.display().to_string());
-    let link = can_link_name(&cfg, slcan_path.as_deref());
-    match open_can(&cfg, slcan_path.as_deref()).await {
+    let link = devices.can_link_name(&cfg);
+    match devices.open_can(&cfg).await {
         Ok((master, tasks)) => {
             for (axis, a) in cfg.axes.iter() {
                 let Some(node) = NodeId::new(a.node_id) else {
@@ -86,9 +82,7 @@ pub async fn run(config: &Path) -> anyhow::Result<ExitCode> {
             emit(&serde_json::json!({"can": link, "error": e.to_string(), "kind": e.stop_kind()}));
         }
     }
-    if let Some(d) = devices {
-        d.stop();
-    }
+    devices.stop();
     Ok(if all_ok {
         ExitCode::SUCCESS
     } else {

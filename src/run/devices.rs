@@ -13,7 +13,9 @@ use shaftcal_sim::canopen::DriveControl;
 use shaftcal_sim::geocom::SimTheodolite;
 use tokio::io::{AsyncRead, AsyncWrite};
 
-use super::connect::{ConnectError, client_options, gimbal_config, master_config, open_can};
+use super::connect::{
+    ConnectError, can_link_name, client_options, gimbal_config, master_config, open_can,
+};
 use super::progress::ConsoleOperator;
 use crate::canopen::master::{Master, MasterTasks};
 use crate::config::{Backend, BenchConfig, SimFaultKind, SimTransport, TheodoliteConfig};
@@ -26,14 +28,14 @@ use crate::simbench::memory::{self, MemDevices};
 use crate::simbench::operator::SimOperator;
 
 /// A byte stream to a theodolite: a serial port, a TCP connection or an in-memory pipe.
-pub(crate) trait TheodoliteStream: AsyncRead + AsyncWrite + Unpin + Send {}
+pub trait TheodoliteStream: AsyncRead + AsyncWrite + Unpin + Send {}
 impl<T: AsyncRead + AsyncWrite + Unpin + Send> TheodoliteStream for T {}
 
 /// The link a run's GeoCOM clients talk over.
-pub(crate) type TheodoliteLink = Box<dyn TheodoliteStream>;
+pub type TheodoliteLink = Box<dyn TheodoliteStream>;
 
 /// A bench's device connections and its operator.
-pub(crate) trait Devices: Send {
+pub trait Devices: Send {
     /// Where theodolite `name` is, as the log records it.
     fn theodolite_address(&self, name: &str, t: &TheodoliteConfig) -> String;
     /// Open the link to theodolite `name` (before any GeoCOM is spoken on it); by default the
@@ -44,6 +46,10 @@ pub(crate) trait Devices: Send {
         t: &'a TheodoliteConfig,
     ) -> BoxFuture<'a, Result<TheodoliteLink, crate::geocom::Error>> {
         open_port(self.theodolite_address(name, t), t).boxed()
+    }
+    /// The CAN link, as a report names it.
+    fn can_link_name(&self, cfg: &BenchConfig) -> String {
+        can_link_name(cfg, None)
     }
     /// Open the CAN link and start the CANopen master on it.
     fn open_can<'a>(
@@ -61,7 +67,7 @@ pub(crate) trait Devices: Send {
 }
 
 /// The devices of `cfg`'s backend (starting the simulated ones).
-pub(crate) fn open(cfg: &BenchConfig) -> Result<Box<dyn Devices>, ConnectError> {
+pub fn open(cfg: &BenchConfig) -> Result<Box<dyn Devices>, ConnectError> {
     let transport = cfg.sim.as_ref().map(|s| s.transport).unwrap_or_default();
     Ok(match (cfg.backend, transport) {
         (Backend::Hardware, _) => Box::new(Hardware),
@@ -80,7 +86,7 @@ async fn open_port(
 }
 
 /// The real bench: the configured ports, a person at the console, no faults but its own.
-pub(crate) struct Hardware;
+pub struct Hardware;
 
 impl Devices for Hardware {
     fn theodolite_address(&self, _name: &str, t: &TheodoliteConfig) -> String {
@@ -117,6 +123,10 @@ impl Devices for SimDevices {
     ) -> BoxFuture<'a, Result<(Master, MasterTasks), ConnectError>> {
         let slcan = self.slcan_path().map(|p| p.display().to_string());
         async move { open_can(cfg, slcan.as_deref()).await }.boxed()
+    }
+    fn can_link_name(&self, cfg: &BenchConfig) -> String {
+        let slcan = self.slcan_path().map(|p| p.display().to_string());
+        can_link_name(cfg, slcan.as_deref())
     }
     fn gimbal_config(&self, cfg: &BenchConfig) -> GimbalConfig {
         simulated_gimbal_config(cfg)
@@ -168,6 +178,9 @@ impl Devices for MemDevices {
     ) -> BoxFuture<'a, Result<(Master, MasterTasks), ConnectError>> {
         let started = Master::start(self.bus().port(), master_config(&cfg.can));
         async move { Ok(started) }.boxed()
+    }
+    fn can_link_name(&self, _cfg: &BenchConfig) -> String {
+        "the in-memory CAN bus of the simulated drives".into()
     }
     fn gimbal_config(&self, cfg: &BenchConfig) -> GimbalConfig {
         simulated_gimbal_config(cfg)

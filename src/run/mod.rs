@@ -11,7 +11,7 @@
 //!   operator sees; [`sweep`]: `shaftcal sweep`.
 
 pub mod connect;
-pub(crate) mod devices;
+pub mod devices;
 pub mod guard;
 pub mod link;
 pub mod motion;
