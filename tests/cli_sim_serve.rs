@@ -81,6 +81,28 @@ fn sim_serve_names_its_devices_and_serves_until_stdin_closes() {
     assert!(status.success());
 }
 
+/// Run `shaftcal args` (check or probe of the default two-theodolite bench): it succeeds with one
+/// JSON line per theodolite and per drive; the lines.
+fn check_passes(args: &[&str]) -> Vec<serde_json::Value> {
+    let out = Command::new(env!("CARGO_BIN_EXE_shaftcal"))
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let lines: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 5, "{text}");
+    lines
+}
+
 /// `check` reaches the devices as a run does: with `[sim] transport = "memory"` the simulated
 /// bench in its own process, every instrument and drive identified there.
 #[test]
@@ -93,24 +115,8 @@ fn check_reaches_the_simulated_bench_in_memory_as_a_run_does() {
         text.replacen("\n[sim]\n", "\n[sim]\ntransport = \"memory\"\n", 1),
     )
     .unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_shaftcal"))
-        .arg("check")
-        .arg(&path)
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{text}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let lines: Vec<serde_json::Value> = text
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
-    assert_eq!(lines.len(), 5, "{text}");
-    assert_eq!(lines[0]["port"], "memory:T1", "{text}");
+    let lines = check_passes(&["check", path.to_str().unwrap()]);
+    assert_eq!(lines[0]["port"], "memory:T1", "{lines:?}");
     assert_eq!(lines[0]["info"]["name"], "TM30");
     for l in &lines[2..] {
         assert!(l["can"].as_str().unwrap().contains("in-memory"), "{l}");
@@ -120,22 +126,7 @@ fn check_reaches_the_simulated_bench_in_memory_as_a_run_does() {
 
 #[test]
 fn probe_reports_every_instrument_and_drive() {
-    let out = Command::new(env!("CARGO_BIN_EXE_shaftcal"))
-        .args(["probe", &config()])
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{text}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let lines: Vec<serde_json::Value> = text
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
-    assert_eq!(lines.len(), 5, "{text}");
+    let lines = check_passes(&["probe", &config()]);
     assert_eq!(lines[0]["info"]["name"], "TM30");
     let names: Vec<&str> = lines[2..]
         .iter()
@@ -149,7 +140,7 @@ fn probe_reports_every_instrument_and_drive() {
             "SimGimbal-Star-Pitch"
         ]
     );
-    assert!(lines[2]["node"]["nmt_state"].is_string(), "{text}");
+    assert!(lines[2]["node"]["nmt_state"].is_string(), "{lines:?}");
 }
 
 #[test]
