@@ -892,10 +892,12 @@ mod tests {
         ) {
             let good = r#"{"id":42,"cmd":"inject","node":3,"fault":{"kind":"sdo_abort","code":1},"after":2}"#;
             let line = format!("{}{junk}", &good[..cut.min(good.len())]);
+            // A refused object echoes the id it carries ("{}" and `{"id":4}` are such cuts),
+            // null when it has none.
             if let Some(Err((id, _))) = parse(&line)
-                && serde_json::from_str::<Value>(&line).is_ok_and(|v| v.is_object())
+                && let Ok(Value::Object(o)) = serde_json::from_str::<Value>(&line)
             {
-                proptest::prop_assert_eq!(id, json!(42));
+                proptest::prop_assert_eq!(id, o.get("id").cloned().unwrap_or(Value::Null));
             }
         }
     }
