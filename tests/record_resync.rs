@@ -269,6 +269,31 @@ fn info_refuses_a_file_that_is_not_mcap() {
     assert_eq!(i.messages, 3000, "{i}");
 }
 
+/// One bit of a MessageIndex opcode (0x07) flipped makes it read as a Message (0x05) whose
+/// fields are the index's entries. The record right after each chunk is such an index: with any
+/// of them damaged so, `recover` keeps every recorded message and invents none (it handed the
+/// "message" out once, about 1 run in 20 of the campaign above).
+#[test]
+fn a_message_index_damaged_into_a_message_is_not_a_message() {
+    let dir = tempfile::tempdir().unwrap();
+    let clean = sample(dir.path());
+    let all: BTreeSet<Id> = messages(&clean).into_iter().collect();
+    for (k, (o, l, _)) in chunks(&clean).iter().enumerate().take(5) {
+        let p = o + l;
+        assert_eq!(clean[p], 0x07, "a MessageIndex follows the chunk at {o}");
+        let mut bytes = clean.clone();
+        bytes[p] = 0x05;
+        let input = dir.path().join(format!("index{k}.mcap"));
+        let output = dir.path().join(format!("index{k}.recovered.mcap"));
+        std::fs::write(&input, &bytes).unwrap();
+        recover(&input, &output).unwrap();
+        let back: BTreeSet<Id> = messages(&std::fs::read(&output).unwrap())
+            .into_iter()
+            .collect();
+        assert_eq!(back, all, "MessageIndex at {p} read as a Message");
+    }
+}
+
 /// Writes the seed of the `mcap_recover` fuzz target: a small recording made by the recorder
 /// (`cargo test --test record_resync -- --ignored write_fuzz_seed`).
 #[test]

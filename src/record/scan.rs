@@ -452,6 +452,10 @@ pub(crate) fn scan(buf: &[u8], visitor: &mut impl Visitor) -> End {
     let mut chunks_seen: HashMap<(usize, u32), usize> = HashMap::new();
     // Message indexes that follow a dropped duplicate chunk are dropped with it.
     let mut after_duplicate = false;
+    // Set after a Chunk, while its MessageIndex records follow: no writer puts a Message there,
+    // and one there is a damaged record (a MessageIndex opcode 0x07 with bit 1 flipped reads as a
+    // Message, 0x05, whose fields are the index's entries), never a recorded message.
+    let mut among_indexes_of: Option<usize> = None;
     loop {
         if pos == buf.len() {
             visitor.problem(diag(
@@ -589,6 +593,10 @@ pub(crate) fn scan(buf: &[u8], visitor: &mut impl Visitor) -> End {
         }
         if opcode != op::MESSAGE_INDEX {
             after_duplicate = false;
+        }
+        let indexes_of = among_indexes_of.take();
+        if opcode == op::MESSAGE_INDEX {
+            among_indexes_of = indexes_of;
         }
         let mut verified = true;
         match opcode {
@@ -732,6 +740,18 @@ pub(crate) fn scan(buf: &[u8], visitor: &mut impl Visitor) -> End {
                         verified = scan_chunk(pos as u64, record, visitor);
                     }
                 }
+                among_indexes_of = Some(pos);
+            }
+            op::MESSAGE if indexes_of.is_some() => {
+                verified = false;
+                visitor.problem(diag(
+                    Kind::Structure,
+                    pos as u64,
+                    format!(
+                        "a Message record at byte {pos} among the message indexes of the chunk at byte {}: a damaged record, not used",
+                        indexes_of.unwrap_or_default()
+                    ),
+                ));
             }
             op::MESSAGE_INDEX if after_duplicate => {}
             _ => match parse(opcode, body) {
