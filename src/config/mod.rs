@@ -529,6 +529,14 @@ pub enum SimFaultKind {
     HeartbeatLoss,
 }
 
+impl SimConfig {
+    /// A drive's settle dwell on the simulated bench: simulated time too, `time_scale` times
+    /// shorter, to no less than 2 ms (the run's gimbal and the plan's `--simulated` timing).
+    pub fn settle_dwell_ms(&self, ms: u64) -> u64 {
+        ((ms as f64 / self.time_scale.max(1.0)).ceil() as u64).max(2)
+    }
+}
+
 impl Default for SimConfig {
     fn default() -> Self {
         SimConfig {

@@ -140,7 +140,7 @@ pub fn as_simulated(cfg: &BenchConfig) -> Option<BenchConfig> {
     ] {
         a.velocity_deg_s *= scale;
         a.accel_deg_s2 *= scale * scale;
-        a.settle_dwell_ms = ((a.settle_dwell_ms as f64 / scale).ceil() as u64).max(2);
+        a.settle_dwell_ms = sim.settle_dwell_ms(a.settle_dwell_ms);
     }
     Some(c)
 }

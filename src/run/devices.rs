@@ -203,9 +203,11 @@ impl Devices for MemDevices {
 /// The gimbal configuration for simulated drives: the settle dwell is simulated time too.
 fn simulated_gimbal_config(cfg: &BenchConfig) -> GimbalConfig {
     let mut g = gimbal_config(cfg);
-    let scale = cfg.sim.as_ref().map_or(1.0, |s| s.time_scale.max(1.0));
     for a in [&mut g.ins_azimuth, &mut g.star_azimuth, &mut g.star_pitch] {
-        a.settle_dwell_ms = ((a.settle_dwell_ms as f64 / scale).ceil() as u64).max(2);
+        a.settle_dwell_ms = match &cfg.sim {
+            Some(sim) => sim.settle_dwell_ms(a.settle_dwell_ms),
+            None => a.settle_dwell_ms.max(2),
+        };
     }
     g
 }
