@@ -7,15 +7,30 @@
 //! the computing takes no time, so the figures are the simulated bench's own: motion, settling,
 //! face changes, measuring, the emulated wire and the operator.
 //!
-//! `cargo run --release --example bench_day CONFIG [OUT_DIR]`
+//! With `--overlapped` the run takes the overlapped schedule (`[bench_time] schedule =
+//! "overlapped"`), whose whole run is compared with the overlapped prediction.
+//!
+//! `cargo run --release --example bench_day CONFIG [OUT_DIR] [--overlapped]`
 
 use std::path::PathBuf;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let mut args = std::env::args_os().skip(1);
-    let config = PathBuf::from(args.next().ok_or("usage: bench_day CONFIG [OUT_DIR]")?);
-    let out = args.next().map(PathBuf::from);
+    let (flags, mut args): (Vec<_>, Vec<_>) = std::env::args_os()
+        .skip(1)
+        .partition(|a| a == "--overlapped");
+    let overlapped = !flags.is_empty();
+    args.reverse();
+    let usage = "usage: bench_day CONFIG [OUT_DIR] [--overlapped]";
+    let config = PathBuf::from(args.pop().ok_or(usage)?);
+    let out = args.pop().map(PathBuf::from);
     let mut doc: toml::Table = std::fs::read_to_string(&config)?.parse()?;
+    if overlapped {
+        doc.entry("bench_time")
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            .as_table_mut()
+            .ok_or("[bench_time] is not a table")?
+            .insert("schedule".into(), "overlapped".into());
+    }
     let sim = doc
         .entry("sim")
         .or_insert_with(|| toml::Value::Table(toml::Table::new()))
@@ -68,9 +83,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "all steps",
         achieved / predicted
     );
+    let schedule = plan["schedule"].as_str().unwrap_or("sequential");
+    let predicted_run = plan[format!("predicted_{schedule}_s")]
+        .as_f64()
+        .unwrap_or(f64::NAN);
     println!(
-        "whole run (connect and teardown included): {:.1} s simulated; overlapped schedule {:.1} s, lower bound {:.1} s predicted; {:.1} s of computing",
+        "whole run ({schedule}; connect and teardown included): {:.1} s simulated, {predicted_run:.1} s predicted, ratio {:.4}; sequential {:.1} s, overlapped {:.1} s, lower bound {:.1} s predicted; {:.1} s of computing",
         summary.wall.as_secs_f64(),
+        summary.wall.as_secs_f64() / predicted_run,
+        plan["predicted_sequential_s"].as_f64().unwrap_or(0.0),
         plan["predicted_overlapped_s"].as_f64().unwrap_or(0.0),
         plan["lower_bound_s"].as_f64().unwrap_or(0.0),
         wall.elapsed().as_secs_f64()

@@ -1,12 +1,13 @@
 //! The overlapped schedule over random plans: it never overlaps two actions that share an
-//! instrument, a shaft or a line of sight, never moves a shaft while an instrument reads a target
+//! instrument, a shaft, the drives (one move at a time), the operator (a manual instrument's
+//! face changes among its tasks) or a line of sight, never moves a shaft while an instrument reads a target
 //! on it, keeps the bench rule on motion during readings, keeps conflicting actions in plan order,
 //! and its makespan lies between the lower bound and the sequential time.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use proptest::prelude::*;
-use shaftcal::plan::schedule::schedule;
+use shaftcal::plan::schedule::{Rules, schedule};
 use shaftcal::plan::{Action, Planned};
 use shaftcal::procedure::bench::{StationId, Target};
 use shaftcal::procedure::measure::{Role, Step};
@@ -55,8 +56,8 @@ fn action() -> impl Strategy<Value = Action> {
         1 => (instrument.clone(), station.clone(), target.clone()).prop_map(|(instrument, station, target)| {
             Action::SetUp { instrument, station, target }
         }),
-        1 => (instrument.clone(), station.clone(), target.clone()).prop_map(|(instrument, station, target)| {
-            Action::Point { instrument, station, target }
+        1 => (instrument.clone(), station.clone(), target.clone(), any::<bool>()).prop_map(|(instrument, station, target, by_operator)| {
+            Action::Point { instrument, station, target, by_operator }
         }),
         5 => (instrument, station, target, 1..4u32).prop_map(|(instrument, station, target, sets)| {
             Action::Sight {
@@ -116,21 +117,35 @@ fn same_line(a: (StationId, Target), b: (StationId, Target)) -> bool {
     }
 }
 
+/// Whether the operator takes part in an action: a set-up, a pointing of theirs, the INS
+/// adjustment, a sighting of
+/// several sets (re-levelled between them) or with a manual instrument (its face changes).
+fn needs_operator(a: &Action, rules: &Rules) -> bool {
+    match a {
+        Action::SetUp { .. }
+        | Action::AdjustIns
+        | Action::Point {
+            by_operator: true, ..
+        } => true,
+        Action::Sight {
+            instrument, sets, ..
+        } => *sets > 1 || rules.manual.contains(instrument),
+        _ => false,
+    }
+}
+
 /// Whether the earlier action `a` must end before the later `b` starts.
-fn must_not_overlap(
-    a: &Action,
-    b: &Action,
-    stations: &BTreeMap<String, String>,
-    motion_while_reading: bool,
-) -> Option<&'static str> {
+fn must_not_overlap(a: &Action, b: &Action, rules: &Rules) -> Option<&'static str> {
+    let (stations, motion_while_reading) = (&rules.stations, rules.motion_while_reading);
     let ia = instruments(a, stations);
     if instruments(b, stations).iter().any(|i| ia.contains(i)) {
         return Some("an instrument");
     }
-    if let (Action::Move { shaft: x, .. }, Action::Move { shaft: y, .. }) = (a, b)
-        && x == y
-    {
-        return Some("a shaft");
+    if let (Action::Move { .. }, Action::Move { .. }) = (a, b) {
+        return Some("the drives");
+    }
+    if needs_operator(a, rules) && needs_operator(b, rules) {
+        return Some("the operator");
     }
     if let (Some(la), Some(lb)) = (line(a), line(b))
         && same_line(la, lb)
@@ -161,6 +176,7 @@ proptest! {
     fn schedule_keeps_every_rule(
         acts in prop::collection::vec((action(), 0.0..100.0f64), 1..60),
         assign in prop::collection::vec(0..3usize, 8),
+        manual in prop::collection::vec(any::<bool>(), 3),
         motion_while_reading in any::<bool>(),
     ) {
         let stations: BTreeMap<String, String> = StationId::ALL
@@ -172,7 +188,18 @@ proptest! {
             .into_iter()
             .map(|(action, d)| (Planned { step: Step::AdHoc, action }, d))
             .unzip();
-        let s = schedule(&plan, &durations, &stations, motion_while_reading);
+        let rules = Rules {
+            stations,
+            manual: INSTRUMENTS
+                .iter()
+                .zip(&manual)
+                .filter(|(_, m)| **m)
+                .map(|(n, _)| n.to_string())
+                .collect::<BTreeSet<String>>(),
+            motion_while_reading,
+        };
+        let s = schedule(&plan, &durations, &rules);
+        let stations = &rules.stations;
         prop_assert_eq!(s.slots.len(), plan.len());
         for (slot, d) in s.slots.iter().zip(&durations) {
             prop_assert!(slot.start_s >= 0.0);
@@ -181,7 +208,7 @@ proptest! {
         for i in 0..plan.len() {
             for j in i + 1..plan.len() {
                 if let Some(why) =
-                    must_not_overlap(&plan[i].action, &plan[j].action, &stations, motion_while_reading)
+                    must_not_overlap(&plan[i].action, &plan[j].action, &rules)
                 {
                     prop_assert!(
                         s.slots[j].start_s >= s.slots[i].end_s - 1e-9,
@@ -200,7 +227,7 @@ proptest! {
             let busy: f64 = plan
                 .iter()
                 .zip(&durations)
-                .filter(|(p, _)| instruments(&p.action, &stations).iter().any(|i| i == name))
+                .filter(|(p, _)| instruments(&p.action, stations).iter().any(|i| i == name))
                 .map(|(_, d)| d)
                 .sum();
             prop_assert!(s.lower_bound.seconds >= busy - 1e-6);

@@ -228,3 +228,136 @@ async fn a_paced_run_at_real_speed_takes_the_predicted_bench_time() {
             .contains("at real speed")
     );
 }
+
+/// `[bench_time] schedule = "overlapped"`: the run takes the plan's actions side by side where
+/// the schedule lets it, and with the same seed it measures and estimates exactly what the
+/// sequential run does (only the order the sightings were taken in differs); the operator is
+/// asked as often.
+#[tokio::test(start_paused = true)]
+async fn an_overlapped_run_measures_and_estimates_what_the_sequential_run_does() {
+    let (seq, _c1, _t1) = run_in_memory(&in_memory("")).await;
+    let (ovl, _c2, _t2) =
+        run_in_memory(&in_memory("[bench_time]\nschedule = \"overlapped\"")).await;
+    assert_eq!(ovl.verdict, Verdict::Pass, "{:?}", ovl.evaluation.problems);
+    let (rs, ro) = (report(&seq.dir), report(&ovl.dir));
+    let (ms, mo) = (
+        rs["measurements"].as_array().unwrap(),
+        ro["measurements"].as_array().unwrap(),
+    );
+    assert_eq!(ms.len(), mo.len());
+    for (a, b) in ms.iter().zip(mo) {
+        assert_eq!(a, b, "a measurement differs");
+    }
+    assert_eq!(rs["evaluation"], ro["evaluation"]);
+    let asked = |dir: &Path| {
+        sim_support::events(dir)
+            .into_iter()
+            .filter(|t| t.contains("operator task "))
+            .count()
+    };
+    assert_eq!(asked(&seq.dir), asked(&ovl.dir));
+    // The log holds them in the order taken: not the sequential order.
+    let logged = |dir: &Path| -> Vec<serde_json::Value> {
+        shaftcal::record::read_messages(dir.join("run.mcap"), "/procedure/measurement")
+            .unwrap()
+            .into_iter()
+            .map(|m| m.payload)
+            .collect()
+    };
+    let (ls, lo) = (logged(&seq.dir), logged(&ovl.dir));
+    assert_eq!(ls.len(), lo.len());
+    assert_ne!(
+        ls, lo,
+        "the overlapped run took its sightings in the sequential order"
+    );
+    assert!(ovl.wall < seq.wall, "{:?} vs {:?}", ovl.wall, seq.wall);
+}
+
+/// The procedure events of a run, in order.
+fn procedure_events(dir: &Path) -> Vec<serde_json::Value> {
+    shaftcal::record::read_messages(dir.join("run.mcap"), "/procedure/event")
+        .unwrap()
+        .into_iter()
+        .map(|m| m.payload)
+        .collect()
+}
+
+/// The prompts of a run, in order.
+fn prompts(dir: &Path) -> Vec<String> {
+    sim_support::events(dir)
+        .into_iter()
+        .filter(|t| t.contains("operator task "))
+        .collect()
+}
+
+/// The operator answers "repeat" to the set-up of T2 for step 7 while step 6 sweeps with T1 (an
+/// overlapped run starts it there): step 7 is set aside and taken again whole as attempt 2,
+/// after step 6, which goes on to its end and is not taken again; every step is measured once
+/// in the report, and the unit passes.
+#[tokio::test(start_paused = true)]
+async fn an_overlapped_run_repeats_the_step_asked_about_and_finishes_the_one_under_way() {
+    let overlapped = "[bench_time]\nschedule = \"overlapped\"";
+    let (first, _c, _t) = run_in_memory(&in_memory(overlapped)).await;
+    let asked = prompts(&first.dir);
+    let k = 1 + asked
+        .iter()
+        .position(|t| t.contains("set up T2 at station S7"))
+        .expect("the set-up for step 7");
+    // It is asked before step 6 has ended: the two overlap.
+    let ev = procedure_events(&first.dir);
+    let setup = ev
+        .iter()
+        .position(|p| {
+            p["text"]
+                .as_str()
+                .unwrap_or("")
+                .contains("set up T2 at station S7")
+        })
+        .unwrap();
+    let step6_end = ev
+        .iter()
+        .position(|p| p["kind"] == "step_end" && p["step"] == "6 INS azimuth shaft")
+        .unwrap();
+    assert!(
+        setup < step6_end,
+        "asked at event {setup}, step 6 ended at {step6_end}"
+    );
+
+    let (s, _c2, _t2) = run_in_memory(&in_memory(&format!(
+        "{overlapped}\n[sim.operator]\nrepeat_at = [{k}]"
+    )))
+    .await;
+    assert_eq!(s.verdict, Verdict::Pass, "{:?}", s.evaluation.problems);
+    assert_eq!(s.stop_kind, StopKind::Completed);
+    let events = procedure_events(&s.dir);
+    let of_kind = |kind: &str, step: &str| -> Vec<serde_json::Value> {
+        events
+            .iter()
+            .filter(|p| p["kind"] == kind && p["step"] == step)
+            .cloned()
+            .collect()
+    };
+    let (s6, s7) = ("6 INS azimuth shaft", "7 star azimuth shaft");
+    let repeated = of_kind("step_repeated", s7);
+    assert_eq!(repeated.len(), 1, "{repeated:?}");
+    assert_eq!(repeated[0]["attempt"], 1);
+    assert!(of_kind("step_repeated", s6).is_empty());
+    assert_eq!(of_kind("step_start", s6).len(), 1);
+    let starts = of_kind("step_start", s7);
+    assert_eq!(starts.len(), 2);
+    assert_eq!(starts[1]["attempt"], 2);
+    let r = report(&s.dir);
+    let kept = r["measurements"].as_array().unwrap();
+    assert_eq!(
+        kept.len(),
+        report(&first.dir)["measurements"].as_array().unwrap().len()
+    );
+    let attempts = |key: &str| -> Vec<u64> {
+        kept.iter()
+            .filter(|m| m["step"] == key)
+            .map(|m| m["attempt"].as_u64().unwrap())
+            .collect()
+    };
+    assert_eq!(attempts("ins_shaft"), vec![1; 58]);
+    assert_eq!(attempts("star_shaft"), vec![2; 58]);
+}

@@ -19,6 +19,31 @@ pub struct BenchTime {
     /// Whether a shaft may move while any instrument reads (any target). By default it may not:
     /// motion can shake a bench at the arcsecond level.
     pub motion_while_reading: bool,
+    /// How the run takes the plan's actions: `"sequential"` (the default: one after the other)
+    /// or `"overlapped"` (each as soon as every earlier action it conflicts with has ended, the
+    /// schedule `shaftcal plan` predicts as "overlapped"; the same measurements and estimates).
+    pub schedule: RunSchedule,
+}
+
+/// How the run takes the plan's actions (`bench_time.schedule`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RunSchedule {
+    /// One action after the other, in plan order.
+    #[default]
+    Sequential,
+    /// Actions that use different instruments and shafts side by side (`plan::execute`).
+    Overlapped,
+}
+
+impl RunSchedule {
+    /// The configuration's word for it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RunSchedule::Sequential => "sequential",
+            RunSchedule::Overlapped => "overlapped",
+        }
+    }
 }
 
 impl Default for BenchTime {
@@ -28,6 +53,7 @@ impl Default for BenchTime {
             relevel_s: 45.0,
             adjust_ins_s: 300.0,
             motion_while_reading: false,
+            schedule: RunSchedule::Sequential,
         }
     }
 }

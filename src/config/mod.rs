@@ -658,6 +658,16 @@ impl Plan {
 }
 
 impl BenchConfig {
+    /// `bench-configs/default.toml`, for unit tests.
+    #[cfg(test)]
+    pub(crate) fn default_bench() -> Self {
+        Self::from_toml(
+            include_str!("../../bench-configs/default.toml"),
+            "default.toml",
+        )
+        .expect("bench-configs/default.toml is valid")
+    }
+
     /// Parse and validate TOML text; `path` names the source in errors.
     pub fn from_toml(text: &str, path: &str) -> Result<Self, ConfigError> {
         let cfg: BenchConfig = toml::from_str(text).map_err(|e| {

@@ -15,7 +15,7 @@ use tokio::io::{AsyncRead, AsyncWrite};
 pub use self::operator::{Answer, Operator, Task};
 use crate::geocom::{Client, Exchange, Face, InclineMode, OperatorError, TwoFace};
 use crate::procedure::bench::{
-    Bench, BenchError, FacePair, InsAlignment, StationError, StationId, Target,
+    Bench, BenchError, FacePair, InsAlignment, SharedBench, StationError, StationId, Target,
 };
 use crate::procedure::setups::{Placement, Placements};
 
@@ -59,13 +59,23 @@ pub enum BenchRecord {
     Answer(Answer),
 }
 
-/// The hardware-in-the-loop bench.
+/// The hardware-in-the-loop bench. Each instrument, the operator and the motion sit behind their
+/// own lock, so that actions on different instruments and shafts can run at the same time (the
+/// overlapped schedule drives it through [`SharedBench`]); the [`Bench`] methods are the same
+/// actions one after the other.
 pub struct HilBench<T, M> {
-    theodolites: BTreeMap<String, Client<T>>,
+    theodolites: BTreeMap<String, tokio::sync::Mutex<Client<T>>>,
     stations: BTreeMap<String, String>,
-    operator: Box<dyn Operator>,
-    motion: M,
-    record: RecordSink,
+    operator: tokio::sync::Mutex<Box<dyn Operator>>,
+    motion: tokio::sync::Mutex<M>,
+    record: std::sync::Mutex<RecordSink>,
+    state: std::sync::Mutex<State>,
+    planned: Option<u32>,
+}
+
+/// What the bench keeps track of between actions.
+#[derive(Default)]
+struct State {
     measuring: std::time::Duration,
     /// Where each instrument stands ([`Placements`]: the rule the plan counts by).
     placements: Placements,
@@ -73,17 +83,21 @@ pub struct HilBench<T, M> {
     shafts: [f64; 3],
     /// The face-I direction (Hz, V) each instrument last read of each target, radians.
     directions: HashMap<(String, Target), (f64, f64)>,
-    /// The step under way, for the prompts.
+    /// The step under way (of the [`Bench`] methods), for the prompts.
     step: String,
-    /// Operator tasks asked so far, and how many the plan counts on.
+    /// Operator tasks asked so far.
     asked: u32,
-    planned: Option<u32>,
+}
+
+fn locked<X>(m: &std::sync::Mutex<X>) -> std::sync::MutexGuard<'_, X> {
+    // A panic elsewhere while it was held leaves nothing half-written worth refusing.
+    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 impl<T, M> HilBench<T, M>
 where
-    T: AsyncRead + AsyncWrite + Unpin,
-    M: Motion,
+    T: AsyncRead + AsyncWrite + Unpin + Send,
+    M: Motion + Send,
 {
     /// A bench from connected clients, the station assignment, the operator and the motion.
     pub fn new(
@@ -94,17 +108,15 @@ where
         record: RecordSink,
     ) -> Self {
         HilBench {
-            theodolites,
+            theodolites: theodolites
+                .into_iter()
+                .map(|(n, c)| (n, tokio::sync::Mutex::new(c)))
+                .collect(),
             stations,
-            operator,
-            motion,
-            record,
-            measuring: std::time::Duration::ZERO,
-            placements: Placements::default(),
-            shafts: [0.0; 3],
-            directions: HashMap::new(),
-            step: String::new(),
-            asked: 0,
+            operator: tokio::sync::Mutex::new(operator),
+            motion: tokio::sync::Mutex::new(motion),
+            record: std::sync::Mutex::new(record),
+            state: std::sync::Mutex::new(State::default()),
             planned: None,
         }
     }
@@ -113,7 +125,7 @@ where
     /// shown as "k of N" in every prompt; `park_deg` are the shafts' starting angles (β, γ, θ).
     pub fn with_plan(mut self, planned: u32, park_deg: [f64; 3]) -> Self {
         self.planned = Some(planned);
-        self.shafts = park_deg;
+        locked(&self.state).shafts = park_deg;
         self
     }
 
@@ -121,32 +133,39 @@ where
     pub fn with_placements(mut self, placements: Placements) -> Self {
         for (name, c) in &mut self.theodolites {
             if placements.is_manual(name) {
-                c.assume_manual();
+                c.get_mut().assume_manual();
             }
         }
-        self.placements = placements;
+        locked(&self.state).placements = placements;
         self
-    }
-
-    fn task_heading(&mut self) -> String {
-        task_heading(&mut self.asked, self.planned, &self.step)
     }
 
     /// Wall time spent in two-face measurements (GeoCOM exchanges, face changes).
     pub fn measuring(&self) -> std::time::Duration {
-        self.measuring
+        locked(&self.state).measuring
     }
 
-    /// The motion side.
-    pub fn motion(&self) -> &M {
-        &self.motion
+    /// `f` of the motion side; `None` while a move holds it.
+    pub fn with_motion<R>(&self, f: impl FnOnce(&M) -> R) -> Option<R> {
+        self.motion.try_lock().ok().map(|m| f(&m))
     }
 
-    /// Ask the operator for `task`, recorded in the log with the answer.
-    async fn perform(&mut self, task: Task<'_>) -> Result<(), BenchError> {
-        let msg = format!("{}{}.", self.task_heading(), describe(task));
-        (self.record)(BenchRecord::Operator(msg.clone()))?;
-        let answer = self.operator.perform(self.asked, task, msg).await?;
+    fn record(&self, r: BenchRecord) -> Result<(), BenchError> {
+        (locked(&self.record))(r)
+    }
+
+    /// Ask the operator for `task` during `step`, recorded in the log with the answer. One task
+    /// at a time: a second waits until the first is answered.
+    async fn perform(&self, step: &str, task: Task<'_>) -> Result<(), BenchError> {
+        let mut operator = self.operator.lock().await;
+        let (number, msg) = {
+            let mut st = locked(&self.state);
+            let heading = task_heading(&mut st.asked, self.planned, step);
+            (st.asked, format!("{heading}{}.", describe(task)))
+        };
+        self.record(BenchRecord::Operator(msg.clone()))?;
+        let answer = operator.perform(number, task, msg).await?;
+        drop(operator);
         if let (
             Answer::Repeat | Answer::Skip,
             Task::SetUp { instrument, .. }
@@ -155,34 +174,60 @@ where
         ) = (answer, task)
         {
             // Not set up as asked: the step's next sighting with it asks for its set-up again.
-            self.placements.forget(instrument);
+            locked(&self.state).placements.forget(instrument);
         }
-        answered(&mut self.record, answer)
+        self.record(BenchRecord::Answer(answer))?;
+        match answer.request() {
+            None => Ok(()),
+            Some(r) => Err(BenchError::StepInterrupted(r)),
+        }
+    }
+
+    fn instrument(&self, station: StationId) -> Result<String, BenchError> {
+        self.stations
+            .get(station.key())
+            .cloned()
+            .ok_or_else(|| BenchError::station("", station, StationError::NotAssigned))
+    }
+
+    fn client(
+        &self,
+        name: &str,
+        station: StationId,
+    ) -> Result<&tokio::sync::Mutex<Client<T>>, BenchError> {
+        self.theodolites
+            .get(name)
+            .ok_or_else(|| BenchError::station(name, station, StationError::NotConnected))
     }
 
     /// Turn an instrument, still at its station, back onto a target it read there before
     /// (GeoCOM positioning onto the direction it read).
     async fn repoint(
-        &mut self,
+        &self,
+        step: &str,
         name: &str,
         station: StationId,
         target: Target,
     ) -> Result<(), BenchError> {
-        let Some(&(hz, v)) = self.directions.get(&(name.to_string(), target)) else {
+        let known = locked(&self.state)
+            .directions
+            .get(&(name.to_string(), target))
+            .copied();
+        let Some((hz, v)) = known else {
             return self
-                .perform(Task::Point {
-                    instrument: name,
-                    station,
-                    target,
-                })
+                .perform(
+                    step,
+                    Task::Point {
+                        instrument: name,
+                        station,
+                        target,
+                    },
+                )
                 .await;
         };
-        let client = self
-            .theodolites
-            .get_mut(name)
-            .ok_or_else(|| BenchError::station(name, station, StationError::NotConnected))?;
+        let mut client = self.client(name, station)?.lock().await;
         let r = client.position(hz, v).await;
-        self.flush_exchanges(name)?;
+        self.flush_exchanges(name, &mut client)?;
         r.map_err(|e| BenchError::Theodolite {
             instrument: name.to_string(),
             station: station.key(),
@@ -191,15 +236,13 @@ where
         })
     }
 
-    fn flush_exchanges(&mut self, name: &str) -> Result<(), BenchError> {
-        if let Some(c) = self.theodolites.get_mut(name) {
-            let (exchanges, _dropped) = c.take_exchanges();
-            if !exchanges.is_empty() {
-                (self.record)(BenchRecord::Exchanges {
-                    instrument: name.to_string(),
-                    exchanges,
-                })?;
-            }
+    fn flush_exchanges(&self, name: &str, client: &mut Client<T>) -> Result<(), BenchError> {
+        let (exchanges, _dropped) = client.take_exchanges();
+        if !exchanges.is_empty() {
+            self.record(BenchRecord::Exchanges {
+                instrument: name.to_string(),
+                exchanges,
+            })?;
         }
         Ok(())
     }
@@ -277,22 +320,10 @@ fn describe(task: Task<'_>) -> String {
     }
 }
 
-/// Record the operator's `answer`; an answer other than done interrupts the step.
-fn answered(record: &mut RecordSink, answer: Answer) -> Result<(), BenchError> {
-    record(BenchRecord::Answer(answer))?;
-    match answer.request() {
-        None => Ok(()),
-        Some(r) => Err(BenchError::StepInterrupted(r)),
-    }
-}
-
 /// The person who turns a manual instrument to its other face in a two-face measurement: a task
 /// like the others (counted, recorded, asked of the operator).
-struct FaceTurner<'a> {
-    operator: &'a mut dyn Operator,
-    record: &'a mut RecordSink,
-    asked: &'a mut u32,
-    planned: Option<u32>,
+struct FaceTurner<'a, T, M> {
+    bench: &'a HilBench<T, M>,
     step: &'a str,
     instrument: &'a str,
     target: Target,
@@ -301,25 +332,21 @@ struct FaceTurner<'a> {
     stopped: Option<BenchError>,
 }
 
-impl crate::geocom::Operator for FaceTurner<'_> {
+impl<T, M> crate::geocom::Operator for FaceTurner<'_, T, M>
+where
+    T: AsyncRead + AsyncWrite + Unpin + Send,
+    M: Motion + Send,
+{
     async fn turn_to_face(&mut self, face: Face) -> Result<(), OperatorError> {
         let task = Task::TurnFace {
             instrument: self.instrument,
             target: self.target,
             face,
         };
-        let msg = format!(
-            "{}{}.",
-            task_heading(self.asked, self.planned, self.step),
-            describe(task)
-        );
-        let failed = |e: &BenchError| OperatorError(e.to_string());
-        (self.record)(BenchRecord::Operator(msg.clone())).map_err(|e| failed(&e))?;
-        let answer = self.operator.perform(*self.asked, task, msg).await;
-        match answer.and_then(|a| answered(self.record, a)) {
+        match self.bench.perform(self.step, task).await {
             Ok(()) => Ok(()),
             Err(e) => {
-                let err = failed(&e);
+                let err = OperatorError(e.to_string());
                 self.stopped = Some(e);
                 Err(err)
             }
@@ -327,67 +354,79 @@ impl crate::geocom::Operator for FaceTurner<'_> {
     }
 }
 
-impl<T, M> Bench for HilBench<T, M>
+impl<T, M> SharedBench for HilBench<T, M>
 where
-    T: AsyncRead + AsyncWrite + Unpin,
-    M: Motion,
+    T: AsyncRead + AsyncWrite + Unpin + Send,
+    M: Motion + Send,
 {
-    async fn sight(
-        &mut self,
+    async fn place(
+        &self,
+        step: &str,
+        station: StationId,
+        target: Target,
+        shafts_deg: [f64; 3],
+    ) -> Result<(), BenchError> {
+        let name = self.instrument(station)?;
+        let placement = locked(&self.state)
+            .placements
+            .next(&name, station, target, shafts_deg);
+        match placement {
+            Placement::Stays => Ok(()),
+            Placement::Repoint => self.repoint(step, &name, station, target).await,
+            Placement::Point => {
+                self.perform(
+                    step,
+                    Task::Point {
+                        instrument: &name,
+                        station,
+                        target,
+                    },
+                )
+                .await
+            }
+            Placement::SetUp => {
+                self.perform(
+                    step,
+                    Task::SetUp {
+                        instrument: &name,
+                        station,
+                        target,
+                    },
+                )
+                .await
+            }
+        }
+    }
+
+    async fn read(
+        &self,
+        step: &str,
         station: StationId,
         target: Target,
         sets: u32,
     ) -> Result<Vec<FacePair>, BenchError> {
-        let name = self
-            .stations
-            .get(station.key())
-            .cloned()
-            .ok_or_else(|| BenchError::station("", station, StationError::NotAssigned))?;
+        let name = self.instrument(station)?;
         let mut pairs = Vec::new();
         let sets = sets.max(1);
-        let placement = self.placements.next(&name, station, target, self.shafts);
         for set in 0..sets {
-            match (set, placement) {
-                (0, Placement::Stays) => {}
-                (0, Placement::Repoint) => self.repoint(&name, station, target).await?,
-                (0, Placement::Point) => {
-                    self.perform(Task::Point {
-                        instrument: &name,
-                        station,
-                        target,
-                    })
-                    .await?
-                }
-                (0, Placement::SetUp) => {
-                    self.perform(Task::SetUp {
-                        instrument: &name,
-                        station,
-                        target,
-                    })
-                    .await?
-                }
-                _ => {
-                    self.perform(Task::Relevel {
+            if set > 0 {
+                self.perform(
+                    step,
+                    Task::Relevel {
                         instrument: &name,
                         station,
                         target,
                         set,
                         sets,
-                    })
-                    .await?
-                }
+                    },
+                )
+                .await?;
             }
-            let client = self
-                .theodolites
-                .get_mut(&name)
-                .ok_or_else(|| BenchError::station(&name, station, StationError::NotConnected))?;
+            let mut client = self.client(&name, station)?.lock().await;
             let t0 = tokio::time::Instant::now();
             let mut turner = FaceTurner {
-                operator: self.operator.as_mut(),
-                record: &mut self.record,
-                asked: &mut self.asked,
-                planned: self.planned,
-                step: &self.step,
+                bench: self,
+                step,
                 instrument: &name,
                 target,
                 stopped: None,
@@ -397,13 +436,14 @@ where
                 .await;
             if let Some(e) = turner.stopped {
                 if matches!(e, BenchError::StepInterrupted(_)) {
-                    self.placements.forget(&name);
+                    locked(&self.state).placements.forget(&name);
                 }
-                self.flush_exchanges(&name)?;
+                self.flush_exchanges(&name, &mut client)?;
                 return Err(e);
             }
-            self.measuring += t0.elapsed();
-            self.flush_exchanges(&name)?;
+            locked(&self.state).measuring += t0.elapsed();
+            self.flush_exchanges(&name, &mut client)?;
+            drop(client);
             let reading = result.map_err(|e| BenchError::Theodolite {
                 instrument: name.clone(),
                 station: station.key(),
@@ -411,7 +451,7 @@ where
                 source: Box::new(e),
             })?;
             if set == 0 {
-                self.directions.insert(
+                locked(&self.state).directions.insert(
                     (name.clone(), target),
                     (reading.face_one.hz, reading.face_one.v),
                 );
@@ -422,7 +462,7 @@ where
                 hz2: reading.face_two.hz,
                 v2: reading.face_two.v,
             });
-            (self.record)(BenchRecord::TwoFace {
+            self.record(BenchRecord::TwoFace {
                 instrument: name.clone(),
                 station,
                 target,
@@ -432,22 +472,51 @@ where
         Ok(pairs)
     }
 
-    async fn move_shaft(&mut self, shaft: ShaftId, deg: f64) -> Result<f64, BenchError> {
-        let actual = self.motion.move_to(shaft, deg).await?;
-        self.shafts[shaft.index()] = deg;
+    async fn move_shaft(&self, shaft: ShaftId, deg: f64) -> Result<f64, BenchError> {
+        let actual = self.motion.lock().await.move_to(shaft, deg).await?;
+        locked(&self.state).shafts[shaft.index()] = deg;
         Ok(actual)
     }
 
+    async fn flush(&self) -> Result<(), BenchError> {
+        for (name, client) in &self.theodolites {
+            let mut c = client.lock().await;
+            self.flush_exchanges(name, &mut c)?;
+        }
+        Ok(())
+    }
+}
+
+impl<T, M> Bench for HilBench<T, M>
+where
+    T: AsyncRead + AsyncWrite + Unpin + Send,
+    M: Motion + Send,
+{
+    async fn sight(
+        &mut self,
+        station: StationId,
+        target: Target,
+        sets: u32,
+    ) -> Result<Vec<FacePair>, BenchError> {
+        let (step, shafts) = {
+            let st = locked(&self.state);
+            (st.step.clone(), st.shafts)
+        };
+        self.place(&step, station, target, shafts).await?;
+        self.read(&step, station, target, sets).await
+    }
+
+    async fn move_shaft(&mut self, shaft: ShaftId, deg: f64) -> Result<f64, BenchError> {
+        SharedBench::move_shaft(self, shaft, deg).await
+    }
+
     async fn adjust_ins(&mut self, measured: InsAlignment) -> Result<(), BenchError> {
-        self.perform(Task::AdjustIns(measured)).await
+        let step = locked(&self.state).step.clone();
+        self.perform(&step, Task::AdjustIns(measured)).await
     }
 
     async fn step_boundary(&mut self, step: &str) -> Result<(), BenchError> {
-        self.step = step.to_string();
-        let names: Vec<String> = self.theodolites.keys().cloned().collect();
-        for n in names {
-            self.flush_exchanges(&n)?;
-        }
-        Ok(())
+        locked(&self.state).step = step.to_string();
+        self.flush().await
     }
 }

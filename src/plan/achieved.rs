@@ -62,6 +62,7 @@ pub fn figures(
     Ok(PlanFigures {
         predicted_sequential_s: plan.totals.sequential_s,
         predicted_overlapped_s: plan.totals.overlapped_s,
+        schedule: cfg.bench_time.schedule,
         lower_bound_s: plan.totals.lower_bound_s,
         time_basis,
         steps,

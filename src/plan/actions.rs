@@ -43,6 +43,9 @@ pub enum Action {
         station: StationId,
         /// The new target.
         target: Target,
+        /// The operator points it (its first time on this target at this station, or a manual
+        /// instrument); otherwise it turns back by itself onto the direction it read there.
+        by_operator: bool,
     },
     /// Face pairs on a target (`sets` of them, re-levelled between sets).
     Sight {
@@ -111,12 +114,13 @@ impl Walker<'_> {
             .unwrap_or_default();
         match self.placed.next(&instrument, station, target, self.shafts) {
             Placement::Stays => {}
-            Placement::Point | Placement::Repoint => self.push(
+            p @ (Placement::Point | Placement::Repoint) => self.push(
                 step,
                 Action::Point {
                     instrument: instrument.clone(),
                     station,
                     target,
+                    by_operator: p.needs_operator(),
                 },
             ),
             Placement::SetUp => self.push(
@@ -340,11 +344,7 @@ mod tests {
     use super::*;
 
     fn cfg() -> BenchConfig {
-        BenchConfig::from_toml(
-            include_str!("../../bench-configs/default.toml"),
-            "default.toml",
-        )
-        .unwrap()
+        BenchConfig::default_bench()
     }
 
     #[test]
@@ -376,6 +376,7 @@ mod tests {
                     instrument,
                     station,
                     target,
+                    ..
                 } => {
                     at.insert(instrument.clone(), (*station, *target));
                 }

@@ -8,12 +8,14 @@
 //! - [`timing`], [`wire`]: the bench time of each action.
 //! - [`sigma`]: the predicted uncertainty of the estimates.
 //! - [`schedule`]: which actions may overlap, and the makespan and its lower bound.
+//! - [`execute`]: the run taking the plan's actions overlapped, as the schedule says.
 //! - [`optimise`]: the search over the plan's knobs.
 //! - [`report`]: the summary `shaftcal plan` prints (text or JSON).
 //! - [`achieved`]: the predictions next to what a run achieved, for the run report.
 
 pub mod achieved;
 pub mod actions;
+pub mod execute;
 pub mod optimise;
 pub mod report;
 pub mod schedule;
@@ -62,12 +64,7 @@ impl Plan {
 
     /// The overlapped schedule under the configured bench rule.
     pub fn schedule(&self, cfg: &BenchConfig) -> Schedule {
-        schedule::schedule(
-            &self.actions,
-            &self.durations_s,
-            &cfg.stations,
-            cfg.bench_time.motion_while_reading,
-        )
+        schedule::schedule(&self.actions, &self.durations_s, &schedule::Rules::of(cfg))
     }
 
     /// The predicted 1-sigma of every estimate.

@@ -220,7 +220,11 @@ impl PlanReport {
                 noise.join(", "),
                 sigma::relevel_residual_as(cfg)
             ),
-            "moves: trapezoidal profile of each axis plus its settle dwell, from the park positions; CAN traffic not counted".into(),
+            "moves: trapezoidal profile of each axis plus its settle dwell, from the park positions, one at a time; CAN traffic not counted".into(),
+            format!(
+                "the run takes the {} schedule (bench_time.schedule)",
+                cfg.bench_time.schedule.as_str()
+            ),
         ];
         Ok(PlanReport {
             assumptions,

@@ -1,6 +1,8 @@
 //! The overlapped schedule: which actions of a plan may run at the same time, and when each
 //! starts. Two actions conflict when they share an instrument, a shaft, the operator or a line
-//! of sight, when one moves what the other sights (a shaft carrying its target, the INS case),
+//! of sight (a sighting of a manual instrument needs the operator for its face changes), when
+//! two are moves (the CAN master moves one shaft at a time), when one moves what the other
+//! sights (a shaft carrying its target, the INS case),
 //! when the INS adjustment is involved (it acts on the readings before it and shakes the bench),
 //! and — unless the bench allows it (`bench_time.motion_while_reading`) — when one is motion and
 //! the other a reading. Conflicting actions keep their plan order; every action starts as soon
@@ -26,6 +28,49 @@ pub enum Resource {
     Operator,
     /// A line of sight between a station and what it sights.
     LineOfSight(String),
+    /// The gimbal's drives: the run commands one move at a time (`run::guard::DriveGuard`).
+    Drives,
+}
+
+impl Resource {
+    /// The resource in words ("instrument T1", "shaft star_pitch", "operator", ...).
+    pub fn describe(&self) -> String {
+        match self {
+            Resource::Instrument(n) => format!("instrument {n}"),
+            Resource::Shaft(s) => format!("shaft {s}"),
+            Resource::Operator => "operator".into(),
+            Resource::LineOfSight(l) => format!("line of sight {l}"),
+            Resource::Drives => "drives".into(),
+        }
+    }
+}
+
+/// What the bench allows to overlap: who stands where, which instruments the operator turns by
+/// hand, and the bench rule on motion during readings.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Rules {
+    /// The instrument at each station (for mutual sightings, whose target is the other one).
+    pub stations: BTreeMap<String, String>,
+    /// The manual instruments: the operator turns them for every face change.
+    pub manual: BTreeSet<String>,
+    /// Whether any motion may happen while any instrument reads (`bench_time.motion_while_reading`).
+    pub motion_while_reading: bool,
+}
+
+impl Rules {
+    /// The rules of `cfg`.
+    pub fn of(cfg: &crate::config::BenchConfig) -> Self {
+        Rules {
+            stations: cfg.stations.clone(),
+            manual: cfg
+                .theodolites
+                .iter()
+                .filter(|(_, t)| !t.motorized)
+                .map(|(n, _)| n.clone())
+                .collect(),
+            motion_while_reading: cfg.bench_time.motion_while_reading,
+        }
+    }
 }
 
 /// What moves a target: a shaft, or the INS case (adjusted by the operator).
@@ -81,13 +126,13 @@ pub struct Claims {
     pub barrier: bool,
 }
 
-/// The claims of `p`; `stations` gives the instrument at each station (for mutual sightings,
-/// whose target is the other instrument).
-pub fn claims(p: &Planned, stations: &BTreeMap<String, String>) -> Claims {
+/// The claims of `p` on a bench with `rules`.
+pub fn claims(p: &Planned, rules: &Rules) -> Claims {
     let mut c = Claims::default();
     match &p.action {
         Action::Move { shaft, .. } => {
             c.resources.insert(Resource::Shaft(shaft.as_str()));
+            c.resources.insert(Resource::Drives);
             c.moves.push(Carrier::Shaft(shaft.index()));
             c.motion = true;
         }
@@ -100,9 +145,17 @@ pub fn claims(p: &Planned, stations: &BTreeMap<String, String>) -> Claims {
             instrument,
             station,
             target,
+            ..
         } => {
             c.resources.insert(Resource::Instrument(instrument.clone()));
-            if matches!(p.action, Action::SetUp { .. }) {
+            if matches!(
+                p.action,
+                Action::SetUp { .. }
+                    | Action::Point {
+                        by_operator: true,
+                        ..
+                    }
+            ) {
                 c.resources.insert(Resource::Operator);
             }
             c.resources
@@ -120,12 +173,12 @@ pub fn claims(p: &Planned, stations: &BTreeMap<String, String>) -> Claims {
             c.resources
                 .insert(Resource::LineOfSight(line_of_sight(*station, *target)));
             if let Target::Mutual(other) = target
-                && let Some(i) = stations.get(other.key())
+                && let Some(i) = rules.stations.get(other.key())
             {
                 c.resources.insert(Resource::Instrument(i.clone()));
             }
-            if *sets > 1 {
-                // The operator re-levels between sets.
+            if *sets > 1 || rules.manual.contains(instrument) {
+                // The operator re-levels between sets, and turns a manual instrument's faces.
                 c.resources.insert(Resource::Operator);
             }
             c.sights = target_carriers(*target);
@@ -189,13 +242,9 @@ pub struct Schedule {
 /// Each action starts at the latest end of the earlier actions it [`conflict`]s with. The
 /// conflict relation is a union of classes (a shared resource, a carrier moved or sighted, motion
 /// or reading, a barrier), so the latest end per class gives that start in one pass.
-pub fn schedule(
-    actions: &[Planned],
-    durations: &[f64],
-    stations: &BTreeMap<String, String>,
-    motion_while_reading: bool,
-) -> Schedule {
-    let claims: Vec<Claims> = actions.iter().map(|p| claims(p, stations)).collect();
+pub fn schedule(actions: &[Planned], durations: &[f64], rules: &Rules) -> Schedule {
+    let motion_while_reading = rules.motion_while_reading;
+    let claims: Vec<Claims> = actions.iter().map(|p| claims(p, rules)).collect();
     let mut slots: Vec<Slot> = Vec::with_capacity(actions.len());
     let mut by_resource: BTreeMap<&Resource, f64> = BTreeMap::new();
     let mut moving: BTreeMap<Carrier, f64> = BTreeMap::new();
@@ -249,13 +298,7 @@ pub fn schedule(
     let mut busy: BTreeMap<String, f64> = BTreeMap::new();
     for (c, d) in claims.iter().zip(durations) {
         for r in &c.resources {
-            let key = match r {
-                Resource::Instrument(n) => format!("instrument {n}"),
-                Resource::Shaft(s) => format!("shaft {s}"),
-                Resource::Operator => "operator".into(),
-                Resource::LineOfSight(l) => format!("line of sight {l}"),
-            };
-            *busy.entry(key).or_default() += d;
+            *busy.entry(r.describe()).or_default() += d;
         }
     }
     let mut lower = busy
@@ -290,11 +333,12 @@ pub fn schedule(
             } else {
                 continue;
             };
-            for r in c
-                .resources
-                .iter()
-                .filter(|r| matches!(r, Resource::Shaft(_) | Resource::Instrument(_)))
-            {
+            for r in c.resources.iter().filter(|r| {
+                matches!(
+                    r,
+                    Resource::Shaft(_) | Resource::Drives | Resource::Instrument(_)
+                )
+            }) {
                 *into.entry(r).or_default() += d;
             }
         }

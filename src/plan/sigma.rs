@@ -341,11 +341,7 @@ mod tests {
     use crate::plan::report::PlanReport;
 
     fn plan(sets: u32) -> PlanReport {
-        let mut cfg = BenchConfig::from_toml(
-            include_str!("../../bench-configs/default.toml"),
-            "default.toml",
-        )
-        .unwrap();
+        let mut cfg = BenchConfig::default_bench();
         cfg.plan.sets = sets;
         PlanReport::new(&cfg).unwrap()
     }

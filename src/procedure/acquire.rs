@@ -160,6 +160,61 @@ impl<'a, B: Bench> Acquisition<'a, B> {
         Ok(())
     }
 
+    /// The shaft angles (β, γ, θ) the last moves reached, degrees.
+    pub fn shafts_deg(&self) -> [f64; 3] {
+        self.shafts_deg
+    }
+
+    /// Where the shafts are after moves made past the acquisition (the overlapped schedule).
+    pub fn set_shafts_deg(&mut self, deg: [f64; 3]) {
+        self.shafts_deg = deg;
+    }
+
+    /// The bench, shared, and what keeps the measurements: for actions run side by side.
+    pub fn split(&mut self) -> (&B, Keeper<'_>) {
+        (
+            &*self.bench,
+            Keeper {
+                measurements: &mut self.measurements,
+                on_progress: &mut *self.on_progress,
+            },
+        )
+    }
+
+    /// Set aside what attempt `attempt` of `step` measured from measurement `from` on, as the
+    /// operator's `request` (or as cut short by it), and end the step.
+    pub fn set_aside_attempt(
+        &mut self,
+        step: Step,
+        attempt: u32,
+        request: StepRequest,
+        from: usize,
+    ) {
+        let tail = self
+            .measurements
+            .split_off(from.min(self.measurements.len()));
+        let (measurements, kept): (Vec<Measurement>, Vec<Measurement>) = tail
+            .into_iter()
+            .partition(|m| m.step == step && m.attempt == attempt);
+        self.measurements.extend(kept);
+        (self.on_progress)(
+            &Progress::SetAside {
+                step,
+                attempt,
+                request,
+                sightings: measurements.len(),
+            },
+            None,
+        );
+        (self.on_progress)(&Progress::StepEnd { step }, None);
+        self.set_aside.push(SetAside {
+            step,
+            attempt,
+            request,
+            measurements,
+        });
+    }
+
     #[allow(clippy::too_many_arguments)]
     async fn sight(
         &mut self,
@@ -182,14 +237,7 @@ impl<'a, B: Bench> Acquisition<'a, B> {
             attempt: self.attempt,
             pairs,
         };
-        (self.on_progress)(
-            &Progress::Sighted {
-                step,
-                what: format!("{} → {}", station.key(), target.describe()),
-            },
-            Some(&m),
-        );
-        self.measurements.push(m);
+        self.split().1.keep(m);
         Ok(self.measurements.last().expect("just pushed"))
     }
 
@@ -517,7 +565,12 @@ impl<'a, B: Bench> Acquisition<'a, B> {
     /// `step`, again from its start each time the operator answers "repeat", or given up when
     /// they answer "skip"; what an attempt so ended measured is set aside (and stays in the log).
     pub async fn step(&mut self, step: Step) -> Result<(), BenchError> {
-        self.attempt = 1;
+        self.step_from(step, 1).await
+    }
+
+    /// [`Acquisition::step`] from attempt `attempt` (earlier attempts were set aside).
+    pub async fn step_from(&mut self, step: Step, attempt: u32) -> Result<(), BenchError> {
+        self.attempt = attempt.max(1);
         loop {
             let kept = self.measurements.len();
             match self.step_once(step).await {
@@ -549,11 +602,41 @@ impl<'a, B: Bench> Acquisition<'a, B> {
         }
     }
 
+    /// The shafts back to zero, where a run ends.
+    pub async fn home(&mut self) -> Result<(), BenchError> {
+        self.shafts(0.0, 0.0, 0.0).await
+    }
+
     /// The whole acquisition, in the order of docs/method/bench-layout.md §3.
     pub async fn run_all(&mut self) -> Result<(), BenchError> {
         for step in procedure_steps(self.cfg) {
             self.step(step).await?;
         }
-        self.shafts(0.0, 0.0, 0.0).await
+        self.home().await
+    }
+}
+
+/// Keeps the measurements of an acquisition and reports progress, apart from its bench.
+pub struct Keeper<'a> {
+    measurements: &'a mut Vec<Measurement>,
+    on_progress: &'a mut dyn FnMut(&Progress, Option<&Measurement>),
+}
+
+impl Keeper<'_> {
+    /// Keep `m`, reported as sighted.
+    pub fn keep(&mut self, m: Measurement) {
+        (self.on_progress)(
+            &Progress::Sighted {
+                step: m.step,
+                what: format!("{} → {}", m.station.key(), m.target.describe()),
+            },
+            Some(&m),
+        );
+        self.measurements.push(m);
+    }
+
+    /// Report `p`.
+    pub fn progress(&mut self, p: &Progress) {
+        (self.on_progress)(p, None);
     }
 }

@@ -399,6 +399,40 @@ pub trait Bench {
     fn step_boundary(&mut self, step: &str) -> impl Future<Output = Result<(), BenchError>>;
 }
 
+/// A bench whose instruments and shafts work at the same time: the overlapped schedule
+/// (`plan::execute`) drives it through shared references, one call per planned action, and
+/// never runs two calls that share an instrument, a shaft or the operator. `step` names the
+/// step in the operator's prompts.
+pub trait SharedBench {
+    /// Put the instrument of `station` on `target` as the placement rule
+    /// (`procedure::setups::Placements`) says, the shafts at `shafts_deg` (β, γ, θ): nothing,
+    /// a turn back onto a direction read before, or the operator's pointing or set-up.
+    fn place(
+        &self,
+        step: &str,
+        station: StationId,
+        target: Target,
+        shafts_deg: [f64; 3],
+    ) -> impl Future<Output = Result<(), BenchError>>;
+
+    /// Take `sets` face pairs on `target` from `station` (placed), the operator re-levelling
+    /// between sets.
+    fn read(
+        &self,
+        step: &str,
+        station: StationId,
+        target: Target,
+        sets: u32,
+    ) -> impl Future<Output = Result<Vec<FacePair>, BenchError>>;
+
+    /// Move a shaft to `deg` and wait until it has settled; returns the actual position, degrees.
+    fn move_shaft(&self, shaft: ShaftId, deg: f64)
+    -> impl Future<Output = Result<f64, BenchError>>;
+
+    /// Hand what the instruments exchanged so far to the log.
+    fn flush(&self) -> impl Future<Output = Result<(), BenchError>>;
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -33,6 +33,7 @@ use self::progress::ProgressUi;
 use self::record::{hex, log_results, sanitize, set_aside_event, to_record_outcome};
 use self::session::Session;
 use self::signals::Shutdown;
+use crate::config::bench_time::RunSchedule;
 use crate::config::{Backend, BenchConfig, ConfigError};
 use crate::procedure::acquire::{Acquisition, Progress, skipped_steps};
 use crate::procedure::bench::{BenchError, StopKind};
@@ -41,6 +42,7 @@ use crate::procedure::measure::{Measurement, Step};
 use crate::procedure::report::{LogFile, RunHeader, StepClock, host_name, write_reports};
 use crate::procedure::requirements::Verdict;
 use crate::record::{Recorder, RecorderOptions};
+use std::collections::HashMap;
 
 pub use self::record::MeasurementRecord;
 pub use self::sweep::{SweepRequest, ad_hoc_sweep};
@@ -385,8 +387,10 @@ async fn body(
     let meas_channel = recorder
         .channel_on::<MeasurementRecord>(MeasurementRecord::TOPIC)
         .map_err(BenchError::record)?;
+    // Each step's index in the run and its attempt under way (steps overlap in an overlapped
+    // run, so a step's end is not the last start's).
     let mut step_index = 0u32;
-    let mut step_attempt = 1u32;
+    let mut steps: HashMap<Step, (u32, u32)> = HashMap::new();
     let mut on_progress = |p: &Progress, m: Option<&Measurement>| {
         progress.update(p);
         clock.observe(p);
@@ -401,25 +405,30 @@ async fn body(
         };
         match p {
             Progress::StepStart { step, attempt, .. } => {
-                if *attempt == 1 {
+                if *attempt == 1 || !steps.contains_key(step) {
                     step_index += 1;
                 }
-                step_attempt = *attempt;
+                let index = match steps.get(step) {
+                    Some((i, _)) if *attempt > 1 => *i,
+                    _ => step_index,
+                };
+                steps.insert(*step, (index, *attempt));
                 let _ = events.log(&event(
                     EventKind::StepStart,
                     step.title(),
-                    step_index,
+                    index,
                     *attempt,
                     None,
                 ));
                 recorder.flush();
             }
             Progress::StepEnd { step } => {
+                let (index, attempt) = steps.get(step).copied().unwrap_or((step_index, 1));
                 let _ = events.log(&event(
                     EventKind::StepEnd,
                     step.title(),
-                    step_index,
-                    step_attempt,
+                    index,
+                    attempt,
                     None,
                 ));
                 recorder.flush();
@@ -430,8 +439,9 @@ async fn body(
                 request,
                 sightings,
             } => {
+                let index = steps.get(step).map_or(step_index, |(i, _)| *i);
                 let _ = events.log(&set_aside_event(
-                    *step, step_index, *attempt, *request, *sightings,
+                    *step, index, *attempt, *request, *sightings,
                 ));
                 recorder.flush();
             }
@@ -451,8 +461,14 @@ async fn body(
         }
     };
     let mut acq = Acquisition::new(bench, cfg, &mut on_progress);
+    let acquisition = async {
+        match cfg.bench_time.schedule {
+            RunSchedule::Sequential => acq.run_all().await,
+            RunSchedule::Overlapped => crate::plan::execute::overlapped(&mut acq, cfg).await,
+        }
+    };
     let result = tokio::select! {
-        r = acq.run_all() => r,
+        r = acquisition => r,
         _ = shutdown.recv() => Err(BenchError::Aborted),
         stop = links.lost() => Err(stop.into()),
     };

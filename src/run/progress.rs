@@ -9,6 +9,7 @@ use futures::future::BoxFuture;
 use crate::hil::{Answer, Operator, Task};
 use crate::procedure::acquire::Progress;
 use crate::procedure::bench::{BenchError, StepRequest};
+use crate::procedure::measure::Step;
 
 /// One line to the operator on standard error. A console that went away (the terminal closed,
 /// SIGHUP, a reader that stopped reading) must not end the run before its teardown: the line is
@@ -109,13 +110,12 @@ impl Operator for ConsoleOperator {
     }
 }
 
-/// Progress bars per phase and the current step.
+/// The bar of each step under way (more than one in an overlapped run).
+type StepBars = Mutex<Vec<(Step, indicatif::ProgressBar)>>;
+
+/// Progress bars per phase and the steps under way.
 pub(crate) struct ProgressUi {
-    bars: Option<(
-        indicatif::MultiProgress,
-        indicatif::ProgressBar,
-        Mutex<Option<indicatif::ProgressBar>>,
-    )>,
+    bars: Option<(indicatif::MultiProgress, indicatif::ProgressBar, StepBars)>,
     lines: bool,
 }
 
@@ -135,7 +135,7 @@ impl ProgressUi {
         );
         total.set_prefix("run");
         ProgressUi {
-            bars: Some((mp, total, Mutex::new(None))),
+            bars: Some((mp, total, Mutex::new(Vec::new()))),
             lines: false,
         }
     }
@@ -160,7 +160,7 @@ impl ProgressUi {
             }
             return;
         };
-        let mut step = step.lock().unwrap_or_else(PoisonError::into_inner);
+        let mut under_way = step.lock().unwrap_or_else(PoisonError::into_inner);
         match p {
             Progress::StepStart {
                 step: s,
@@ -178,19 +178,19 @@ impl ProgressUi {
                 b.set_prefix("step");
                 b.set_message(format!("{}{}", s.title(), again(*attempt)));
                 total.set_message(s.title());
-                *step = Some(b);
+                under_way.push((*s, b));
             }
-            Progress::Sighted { what, .. } => {
-                if let Some(b) = step.as_ref() {
+            Progress::Sighted { step: s, what } => {
+                if let Some((_, b)) = under_way.iter().find(|(u, _)| u == s) {
                     b.inc(1);
                     b.set_message(what.clone());
                 }
             }
-            Progress::StepEnd { .. } => {
-                if let Some(b) = step.take() {
-                    b.finish_and_clear();
+            Progress::StepEnd { step: s } => {
+                if let Some(k) = under_way.iter().position(|(u, _)| u == s) {
+                    under_way.remove(k).1.finish_and_clear();
+                    total.inc(1);
                 }
-                total.inc(1);
             }
             Progress::Note(n) => {
                 let _ = mp.println(format!("  {n}"));
@@ -203,7 +203,11 @@ impl ProgressUi {
 
     pub(crate) fn finish(&self) {
         if let Some((_, total, step)) = &self.bars {
-            if let Some(b) = step.lock().unwrap_or_else(PoisonError::into_inner).take() {
+            for (_, b) in step
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .drain(..)
+            {
                 b.finish_and_clear();
             }
             total.finish_and_clear();

@@ -252,7 +252,8 @@ impl Session {
     pub(crate) fn motion_time(&self) -> Duration {
         self.bench
             .as_ref()
-            .map_or(Duration::ZERO, |b| b.motion().inner().motion)
+            .and_then(|b| b.with_motion(|m| m.inner().motion))
+            .unwrap_or(Duration::ZERO)
     }
 
     pub(crate) fn measuring(&self) -> Duration {

@@ -79,6 +79,8 @@ pub struct PlanFigures {
     pub predicted_sequential_s: f64,
     /// Predicted bench time of the overlapped schedule, s.
     pub predicted_overlapped_s: f64,
+    /// The schedule the run took (`bench_time.schedule`).
+    pub schedule: crate::config::bench_time::RunSchedule,
     /// No schedule can be shorter, s.
     pub lower_bound_s: f64,
     /// How the run's own times relate to real hardware (a simulated bench runs its motion
@@ -165,10 +167,11 @@ pub fn host_name() -> String {
     }
 }
 
-/// Times the steps from the acquisition's progress events.
+/// Times the steps from the acquisition's progress events; steps may overlap (an overlapped
+/// run), each timed from its start to its end.
 #[derive(Debug, Default)]
 pub struct StepClock {
-    open: Option<(Step, Instant)>,
+    open: Vec<(Step, Instant)>,
     done: Vec<StepDuration>,
 }
 
@@ -177,16 +180,17 @@ impl StepClock {
     pub fn observe(&mut self, p: &Progress) {
         match p {
             Progress::StepStart { step, .. } => {
-                self.close();
-                self.open = Some((*step, Instant::now()));
+                self.close(*step);
+                self.open.push((*step, Instant::now()));
             }
-            Progress::StepEnd { .. } => self.close(),
+            Progress::StepEnd { step } => self.close(*step),
             _ => {}
         }
     }
 
-    fn close(&mut self) {
-        if let Some((step, t0)) = self.open.take() {
+    fn close(&mut self, step: Step) {
+        if let Some(k) = self.open.iter().position(|(s, _)| *s == step) {
+            let (step, t0) = self.open.remove(k);
             self.add(step, t0.elapsed().as_secs_f64());
         }
     }
@@ -202,11 +206,11 @@ impl StepClock {
     /// The durations so far (a step still open counts up to now).
     pub fn durations(&self) -> Vec<StepDuration> {
         let mut c = StepClock {
-            open: None,
+            open: Vec::new(),
             done: self.done.clone(),
         };
-        if let Some((step, t0)) = self.open {
-            c.add(step, t0.elapsed().as_secs_f64());
+        for (step, t0) in &self.open {
+            c.add(*step, t0.elapsed().as_secs_f64());
         }
         c.done
     }
