@@ -229,6 +229,35 @@ async fn a_paced_run_at_real_speed_takes_the_predicted_bench_time() {
     );
 }
 
+/// The overlapped schedule at real speed, paced like the test above: the whole run (connect and
+/// teardown included) takes the overlapped bench time `shaftcal plan` predicts, within 5 %.
+#[tokio::test(start_paused = true)]
+async fn a_paced_overlapped_run_at_real_speed_takes_the_predicted_overlapped_bench_time() {
+    let text = in_memory("[bench_time]\nschedule = \"overlapped\"").replacen(
+        "time_scale = 50.0",
+        "time_scale = 1.0\npaced = true",
+        1,
+    );
+    let (s, _cfg, _tmp) = run_in_memory(&text).await;
+    assert_eq!(s.verdict, Verdict::Pass, "{:?}", s.evaluation.problems);
+    let plan = &report(&s.dir)["header"]["plan"];
+    assert_eq!(plan["schedule"], "overlapped");
+    let predicted = plan["predicted_overlapped_s"].as_f64().unwrap();
+    let sequential = plan["predicted_sequential_s"].as_f64().unwrap();
+    let run = s.wall.as_secs_f64();
+    eprintln!(
+        "overlapped: predicted {predicted:.1} s, the whole run {run:.1} s (sequential predicted {sequential:.1} s)"
+    );
+    assert!(
+        (run / predicted - 1.0).abs() < 0.05,
+        "predicted {predicted:.1} s, ran {run:.1} s"
+    );
+    assert!(
+        run < sequential,
+        "{run:.1} s is not shorter than the sequential {sequential:.1} s"
+    );
+}
+
 /// `[bench_time] schedule = "overlapped"`: the run takes the plan's actions side by side where
 /// the schedule lets it, and with the same seed it measures and estimates exactly what the
 /// sequential run does (only the order the sightings were taken in differs); the operator is

@@ -118,6 +118,12 @@ pub fn html(header: &RunHeader, cfg: &BenchConfig, e: &Evaluation, ms: &[Measure
 fn plan_and_achieved(header: &RunHeader, p: &PlanFigures) -> Markup {
     let ratio = |a: Option<f64>, b: f64| a.filter(|_| b > 0.0).map(|a| a / b);
     let sigma = |v: f64| format!("{}″", num(v, 3));
+    let overlapped = p.schedule == crate::config::bench_time::RunSchedule::Overlapped;
+    let predicted_run = if overlapped {
+        p.predicted_overlapped_s
+    } else {
+        p.predicted_sequential_s
+    };
     html! {
         h2 id="plan" { "Plan and achieved" }
         p class="note" { (p.time_basis) "." }
@@ -133,14 +139,19 @@ fn plan_and_achieved(header: &RunHeader, p: &PlanFigures) -> Markup {
                         }
                     }
                     tr {
-                        th { "whole run, sequential" }
-                        th class="num" { (notation::hms(p.predicted_sequential_s)) }
+                        th { "whole run, " (p.schedule.as_str()) }
+                        th class="num" { (notation::hms(predicted_run)) }
                         th class="num" { (notation::hms(header.duration_s)) }
                     }
                 }
             }
             p class="note" {
-                "Predicted for the overlapped schedule " (notation::hms(p.predicted_overlapped_s))
+                @if overlapped {
+                    "The run took the overlapped schedule: its steps overlap, so their times add up to more than the run. Predicted for the sequential plan "
+                    (notation::hms(p.predicted_sequential_s))
+                } @else {
+                    "Predicted for the overlapped schedule " (notation::hms(p.predicted_overlapped_s))
+                }
                 "; no schedule can be shorter than " (notation::hms(p.lower_bound_s)) "."
             }
         }
