@@ -294,6 +294,79 @@ fn a_message_index_damaged_into_a_message_is_not_a_message() {
     }
 }
 
+/// After chunk `k` its message indexes zeroed (the framing lost there), and in their place a
+/// record header `opcode` whose length runs to chunk `k + 3`, `fields` after it: a false record
+/// start that a resynchronisation could take, swallowing chunks `k + 1` and `k + 2`.
+fn false_record(
+    clean: &[u8],
+    chunks: &[(usize, usize, Vec<Id>)],
+    k: usize,
+    opcode: u8,
+    fields: impl Fn(u64) -> Vec<u8>,
+) -> Vec<u8> {
+    let (o, l, _) = &chunks[k];
+    let (from, to, end) = (o + l, chunks[k + 1].0, chunks[k + 3].0);
+    let mut b = clean.to_vec();
+    b[from..to].fill(0);
+    // A MessageIndex's (time, offset) pairs fill it only in whole pairs.
+    let q = (from + 16..from + 32)
+        .find(|q| (end - q - 9 - 6) % 16 == 0)
+        .unwrap();
+    let len = (end - q - 9) as u64;
+    let mut header = vec![opcode];
+    header.extend(len.to_le_bytes());
+    header.extend(fields(len));
+    assert!(q + header.len() <= to, "room for the false record");
+    b[q..q + header.len()].copy_from_slice(&header);
+    b
+}
+
+/// A damage campaign find: after a damage, a byte of compressed data that read as a record
+/// start with a length running over the chunks after it made `recover` lose them. A record
+/// found by resynchronising must end by the next record the summary lists, and its fields
+/// must fill it (the file may have no summary: a recording that crashed).
+#[test]
+fn a_false_record_start_does_not_swallow_the_chunks_after_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let clean = sample(dir.path());
+    let chunks = chunks(&clean);
+    let all: BTreeSet<Id> = messages(&clean).into_iter().collect();
+    let k = 2;
+    // With the summary: a MessageIndex whose fields fill it exactly, over chunks the summary
+    // lists.
+    let listed = false_record(&clean, &chunks, k, 0x07, |len| {
+        let mut f = 1u16.to_le_bytes().to_vec();
+        f.extend(((len - 6) as u32).to_le_bytes());
+        f
+    });
+    // Without a summary (cut after the last chunk): a summary offset (17 bytes of fields)
+    // 'long' enough to reach chunk k + 3.
+    let (last, last_len, _) = chunks.last().unwrap();
+    let mut unlisted = false_record(&clean, &chunks, k, 0x0E, |_| {
+        let mut f = vec![0x08];
+        f.extend(0u64.to_le_bytes());
+        f.extend(0u64.to_le_bytes());
+        f
+    });
+    unlisted.truncate(last + last_len);
+    for (name, bytes) in [("listed", listed), ("unlisted", unlisted)] {
+        let input = dir.path().join(format!("{name}.mcap"));
+        let output = dir.path().join(format!("{name}.recovered.mcap"));
+        std::fs::write(&input, &bytes).unwrap();
+        let report = recover(&input, &output).unwrap();
+        let back: BTreeSet<Id> = messages(&std::fs::read(&output).unwrap())
+            .into_iter()
+            .collect();
+        assert_eq!(
+            back.len(),
+            all.len(),
+            "{name}: {} of {} messages recovered\n{report}",
+            back.len(),
+            all.len()
+        );
+    }
+}
+
 /// Writes the seed of the `mcap_recover` fuzz target: a small recording made by the recorder
 /// (`cargo test --test record_resync -- --ignored write_fuzz_seed`).
 #[test]

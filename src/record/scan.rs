@@ -210,14 +210,13 @@ enum Field {
     Bytes64,
 }
 
-/// Whether every length-prefixed field of the record `body` lies within it. The mcap crate
-/// reserves a string's declared length before reading it, so a flipped length byte in a damaged
-/// file would otherwise make it allocate gigabytes (a fuzzing find,
-/// tests/data/fuzz-regressions/mcap_recover/). Records of other opcodes are not checked.
-fn lengths_fit(opcode: u8, body: &[u8]) -> bool {
+/// The fields of a record of `opcode`, for the opcodes whose body is nothing but fields (not a
+/// message: its data is the rest of the record).
+fn layout(opcode: u8) -> Option<&'static [Field]> {
     use Field::*;
-    let layout: &[Field] = match opcode {
+    Some(match opcode {
         op::HEADER => &[Str, Str],
+        op::FOOTER => &[Fixed(20)],
         op::SCHEMA => &[Fixed(2), Str, Str, Bytes32],
         op::CHANNEL => &[Fixed(4), Str, Str, StrMap],
         op::CHUNK => &[Fixed(28), Str, Bytes64],
@@ -228,16 +227,31 @@ fn lengths_fit(opcode: u8, body: &[u8]) -> bool {
         op::STATISTICS => &[Fixed(42), Bytes32],
         op::METADATA => &[Str, StrMap],
         op::METADATA_INDEX => &[Fixed(16), Str],
-        _ => return true,
-    };
-    let mut rest = body;
-    layout.iter().all(|&f| match take(rest, f) {
-        Some(r) => {
-            rest = r;
-            true
-        }
-        None => false,
+        op::SUMMARY_OFFSET => &[Fixed(17)],
+        op::DATA_END => &[Fixed(4)],
+        _ => return None,
     })
+}
+
+/// What of `body` follows the fields of `layout`, if every field lies within it.
+fn after_fields<'b>(layout: &[Field], body: &'b [u8]) -> Option<&'b [u8]> {
+    layout.iter().try_fold(body, |rest, &f| take(rest, f))
+}
+
+/// Whether every length-prefixed field of the record `body` lies within it. The mcap crate
+/// reserves a string's declared length before reading it, so a flipped length byte in a damaged
+/// file would otherwise make it allocate gigabytes (a fuzzing find,
+/// tests/data/fuzz-regressions/mcap_recover/). Records of other opcodes are not checked.
+fn lengths_fit(opcode: u8, body: &[u8]) -> bool {
+    layout(opcode).is_none_or(|l| after_fields(l, body).is_some())
+}
+
+/// Whether the fields of the record `body` fill it exactly, as every record this crate and the
+/// mcap crate write does. A record found by resynchronising must: a byte of compressed data
+/// that happens to read as, say, a summary offset (17 bytes of fields) with a length of 90 kB
+/// would otherwise swallow the chunks that follow it (a damage campaign find).
+fn fields_fill(opcode: u8, body: &[u8]) -> bool {
+    layout(opcode).is_none_or(|l| after_fields(l, body).is_some_and(<[u8]>::is_empty))
 }
 
 /// `buf` after one `field`, if the field fits in it.
@@ -336,7 +350,8 @@ fn plausible(buf: &[u8], pos: usize) -> bool {
     let follows = end == buf.len()
         || framed(buf, end).is_some()
         || buf.get(end..).is_some_and(|t| t.starts_with(MAGIC));
-    follows && parse(buf[pos], &buf[pos + RECORD_PREFIX..end]).is_ok()
+    let body = &buf[pos + RECORD_PREFIX..end];
+    follows && fields_fill(buf[pos], body) && parse(buf[pos], body).is_ok()
 }
 
 /// Offsets the summary of `buf` lists (chunks, metadata, attachments), if its footer and summary
@@ -376,7 +391,8 @@ fn summary_hints(buf: &[u8]) -> Vec<u64> {
 }
 
 /// The next plausible record start at or after `from`: the first summary hint that checks out,
-/// or an earlier plausible position found byte by byte.
+/// or an earlier plausible position found byte by byte whose record ends by that hint (a record
+/// that would run over a record the summary lists is not one).
 fn resync(buf: &[u8], from: usize, hints: &[u64]) -> Option<usize> {
     let hinted = hints
         .iter()
@@ -384,7 +400,9 @@ fn resync(buf: &[u8], from: usize, hints: &[u64]) -> Option<usize> {
         .filter(|&h| h >= from)
         .find(|&h| plausible(buf, h));
     let limit = hinted.unwrap_or(buf.len());
-    (from..limit).find(|&p| plausible(buf, p)).or(hinted)
+    (from..limit)
+        .find(|&p| plausible(buf, p) && framed(buf, p).is_some_and(|end| end <= limit))
+        .or(hinted)
 }
 
 /// The end of the chunk record at `pos` as its header gives it (its fields and compressed size),
