@@ -38,6 +38,9 @@ fn in_memory(extra: &str) -> String {
     format!("{with}\n{extra}\n")
 }
 
+/// The table that makes a run take the overlapped schedule.
+const OVERLAPPED: &str = "[bench_time]\nschedule = \"overlapped\"";
+
 /// Run `config` in process on the paused clock; the summary, the config's path and the folder
 /// that holds both.
 async fn run_in_memory(config: &str) -> (RunSummary, PathBuf, tempfile::TempDir) {
@@ -233,11 +236,8 @@ async fn a_paced_run_at_real_speed_takes_the_predicted_bench_time() {
 /// teardown included) takes the overlapped bench time `shaftcal plan` predicts, within 5 %.
 #[tokio::test(start_paused = true)]
 async fn a_paced_overlapped_run_at_real_speed_takes_the_predicted_overlapped_bench_time() {
-    let text = in_memory("[bench_time]\nschedule = \"overlapped\"").replacen(
-        "time_scale = 50.0",
-        "time_scale = 1.0\npaced = true",
-        1,
-    );
+    let text =
+        in_memory(OVERLAPPED).replacen("time_scale = 50.0", "time_scale = 1.0\npaced = true", 1);
     let (s, _cfg, _tmp) = run_in_memory(&text).await;
     assert_eq!(s.verdict, Verdict::Pass, "{:?}", s.evaluation.problems);
     let plan = &report(&s.dir)["header"]["plan"];
@@ -265,8 +265,7 @@ async fn a_paced_overlapped_run_at_real_speed_takes_the_predicted_overlapped_ben
 #[tokio::test(start_paused = true)]
 async fn an_overlapped_run_measures_and_estimates_what_the_sequential_run_does() {
     let (seq, _c1, _t1) = run_in_memory(&in_memory("")).await;
-    let (ovl, _c2, _t2) =
-        run_in_memory(&in_memory("[bench_time]\nschedule = \"overlapped\"")).await;
+    let (ovl, _c2, _t2) = run_in_memory(&in_memory(OVERLAPPED)).await;
     assert_eq!(ovl.verdict, Verdict::Pass, "{:?}", ovl.evaluation.problems);
     let (rs, ro) = (report(&seq.dir), report(&ovl.dir));
     let (ms, mo) = (
@@ -319,20 +318,14 @@ fn prompts(dir: &Path) -> Vec<String> {
         .collect()
 }
 
-/// The operator answers "repeat" to the set-up of T2 for step 7 while step 6 sweeps with T1 (an
-/// overlapped run starts it there): step 7 is set aside and taken again whole as attempt 2,
-/// after step 6, which goes on to its end and is not taken again; every step is measured once
-/// in the report, and the unit passes.
-#[tokio::test(start_paused = true)]
-async fn an_overlapped_run_repeats_the_step_asked_about_and_finishes_the_one_under_way() {
-    let overlapped = "[bench_time]\nschedule = \"overlapped\"";
-    let (first, _c, _t) = run_in_memory(&in_memory(overlapped)).await;
-    let asked = prompts(&first.dir);
-    let k = 1 + asked
+/// The number of the prompt that asks for the set-up of T2 for step 7 in an overlapped run of
+/// the default unit, checked to come while step 6 still sweeps with T1.
+async fn step_7_setup_while_step_6_sweeps() -> usize {
+    let (first, _c, _t) = run_in_memory(&in_memory(OVERLAPPED)).await;
+    let k = 1 + prompts(&first.dir)
         .iter()
         .position(|t| t.contains("set up T2 at station S7"))
         .expect("the set-up for step 7");
-    // It is asked before step 6 has ended: the two overlap.
     let ev = procedure_events(&first.dir);
     let setup = ev
         .iter()
@@ -351,9 +344,29 @@ async fn an_overlapped_run_repeats_the_step_asked_about_and_finishes_the_one_und
         setup < step6_end,
         "asked at event {setup}, step 6 ended at {step6_end}"
     );
+    k
+}
 
+/// The attempts of the report's measurements of `step` (its JSON key).
+fn attempts(report: &serde_json::Value, step: &str) -> Vec<u64> {
+    report["measurements"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|m| m["step"] == step)
+        .map(|m| m["attempt"].as_u64().unwrap())
+        .collect()
+}
+
+/// The operator answers "repeat" to the set-up of T2 for step 7 while step 6 sweeps with T1 (an
+/// overlapped run starts it there): step 7 is set aside and taken again whole as attempt 2,
+/// after step 6, which goes on to its end and is not taken again; every step is measured once
+/// in the report, and the unit passes.
+#[tokio::test(start_paused = true)]
+async fn an_overlapped_run_repeats_the_step_asked_about_and_finishes_the_one_under_way() {
+    let k = step_7_setup_while_step_6_sweeps().await;
     let (s, _c2, _t2) = run_in_memory(&in_memory(&format!(
-        "{overlapped}\n[sim.operator]\nrepeat_at = [{k}]"
+        "{OVERLAPPED}\n[sim.operator]\nrepeat_at = [{k}]"
     )))
     .await;
     assert_eq!(s.verdict, Verdict::Pass, "{:?}", s.evaluation.problems);
@@ -375,18 +388,45 @@ async fn an_overlapped_run_repeats_the_step_asked_about_and_finishes_the_one_und
     let starts = of_kind("step_start", s7);
     assert_eq!(starts.len(), 2);
     assert_eq!(starts[1]["attempt"], 2);
+    // Every step after the alignment measured once, whole; step 7 as its attempt 2.
     let r = report(&s.dir);
-    let kept = r["measurements"].as_array().unwrap();
-    assert_eq!(
-        kept.len(),
-        report(&first.dir)["measurements"].as_array().unwrap().len()
-    );
-    let attempts = |key: &str| -> Vec<u64> {
-        kept.iter()
-            .filter(|m| m["step"] == key)
-            .map(|m| m["attempt"].as_u64().unwrap())
-            .collect()
-    };
-    assert_eq!(attempts("ins_shaft"), vec![1; 58]);
-    assert_eq!(attempts("star_shaft"), vec![2; 58]);
+    for (step, n, attempt) in [
+        ("delta_h", 4, 1),
+        ("level_offsets", 4, 1),
+        ("ins_shaft", 58, 1),
+        ("star_shaft", 58, 2),
+        ("pitch_shaft", 40, 1),
+        ("pitch_reversal", 40, 1),
+        ("return_to_zero", 3, 1),
+        ("repeat", 8, 1),
+    ] {
+        assert_eq!(attempts(&r, step), vec![attempt; n], "{step}");
+    }
+}
+
+/// The same set-up answered "skip": step 7 is left out and recorded, step 6 keeps everything it
+/// measured, the steps after step 7 are taken one after the other, and the run ends ERROR (step
+/// 7's requirements are not measured), as a sequential run with a step skipped does.
+#[tokio::test(start_paused = true)]
+async fn an_overlapped_run_skips_the_step_asked_about_and_takes_the_rest_in_order() {
+    let k = step_7_setup_while_step_6_sweeps().await;
+    let (s, _c, _t) = run_in_memory(&in_memory(&format!(
+        "{OVERLAPPED}\n[sim.operator]\nskip_at = [{k}]"
+    )))
+    .await;
+    assert_eq!(s.verdict, Verdict::Error, "{:?}", s.stop_reason);
+    assert_eq!(s.stop_kind, StopKind::Completed);
+    let events = procedure_events(&s.dir);
+    let skipped: Vec<&serde_json::Value> = events
+        .iter()
+        .filter(|p| p["kind"] == "step_skipped")
+        .collect();
+    assert_eq!(skipped.len(), 1, "{skipped:?}");
+    assert_eq!(skipped[0]["step"], "7 star azimuth shaft");
+    assert!(!events.iter().any(|p| p["kind"] == "step_repeated"));
+    let r = report(&s.dir);
+    assert_eq!(attempts(&r, "ins_shaft"), vec![1; 58]);
+    assert!(attempts(&r, "star_shaft").is_empty());
+    assert_eq!(attempts(&r, "pitch_shaft"), vec![1; 40]);
+    assert_eq!(attempts(&r, "repeat"), vec![1; 8]);
 }
