@@ -295,14 +295,17 @@ pub fn actions(cfg: &BenchConfig, alignment_attempts: u32) -> Vec<Planned> {
     w.out
 }
 
+/// The configured instruments without motors (the operator turns them).
+pub fn manual_instruments(cfg: &BenchConfig) -> impl Iterator<Item = String> + '_ {
+    cfg.theodolites
+        .iter()
+        .filter(|(_, t)| !t.motorized)
+        .map(|(n, _)| n.clone())
+}
+
 /// The placements of the configured instruments (which of them are manual).
 pub fn placements(cfg: &BenchConfig) -> Placements {
-    Placements::with_manual(
-        cfg.theodolites
-            .iter()
-            .filter(|(_, t)| !t.motorized)
-            .map(|(n, _)| n.clone()),
-    )
+    Placements::with_manual(manual_instruments(cfg))
 }
 
 /// How many times a run of these actions asks the operator for something: a set-up, a first
@@ -343,13 +346,9 @@ pub fn expected_alignment_attempts(cfg: &BenchConfig) -> u32 {
 mod tests {
     use super::*;
 
-    fn cfg() -> BenchConfig {
-        BenchConfig::default_bench()
-    }
-
     #[test]
     fn counts_of_the_default_plan() {
-        let c = cfg();
+        let c = BenchConfig::default_bench();
         let acts = actions(&c, 2);
         let sights = acts
             .iter()

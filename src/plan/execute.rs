@@ -19,7 +19,6 @@ use std::collections::{BTreeSet, HashMap, HashSet};
 
 use futures::StreamExt;
 use futures::stream::FuturesUnordered;
-use shaftcal_sim::bench::ShaftId;
 
 use super::Plan;
 use super::actions::{Action, Planned};
@@ -234,6 +233,8 @@ async fn run_actions<B: Bench + SharedBench>(
         Action::Move { to_deg, .. } => *to_deg,
         _ => f64::NAN,
     };
+    // Where the shafts are: each shaft's moves end in plan order (they conflict).
+    let mut now = start;
     let first_measurement = acq.measurements.len();
     let mut order: Vec<usize> = Vec::new();
     let mut started: HashSet<Step> = HashSet::new();
@@ -275,7 +276,12 @@ async fn run_actions<B: Bench + SharedBench>(
         match result {
             Ok(done) => {
                 match done {
-                    Done::Moved(actual) => moved[i] = Some(actual),
+                    Done::Moved(actual) => {
+                        moved[i] = Some(actual);
+                        if let Action::Move { shaft, .. } = &p.action {
+                            now[shaft.index()] = actual;
+                        }
+                    }
                     Done::Placed => {}
                     Done::Read(pairs) => {
                         let Action::Sight {
@@ -331,16 +337,6 @@ async fn run_actions<B: Bench + SharedBench>(
         }
     }
     drop(running);
-    let mut now = acq.shafts_deg();
-    for (k, shaft) in ShaftId::ALL.into_iter().enumerate() {
-        if let Some(actual) = (0..n)
-            .rev()
-            .filter(|&i| matches!(&actions[i].action, Action::Move { shaft: s, .. } if *s == shaft))
-            .find_map(|i| moved[i])
-        {
-            now[k] = actual;
-        }
-    }
     acq.set_shafts_deg(now);
     if requests.is_empty() {
         // In plan order, as the sequential run has them.
@@ -375,13 +371,9 @@ async fn run_actions<B: Bench + SharedBench>(
 mod tests {
     use super::*;
 
-    fn cfg() -> BenchConfig {
-        BenchConfig::default_bench()
-    }
-
     #[test]
     fn every_sighting_of_the_default_plan_after_the_alignment_is_placed_or_stays() {
-        let c = cfg();
+        let c = BenchConfig::default_bench();
         let plan = Plan::new(&c);
         let rest: Vec<Planned> = plan
             .actions
@@ -399,7 +391,7 @@ mod tests {
 
     #[test]
     fn the_graph_waits_for_every_earlier_conflicting_action() {
-        let c = cfg();
+        let c = BenchConfig::default_bench();
         let plan = Plan::new(&c);
         let rules = Rules::of(&c);
         let cl: Vec<Claims> = plan.actions.iter().map(|p| claims(p, &rules)).collect();

@@ -62,12 +62,7 @@ impl Rules {
     pub fn of(cfg: &crate::config::BenchConfig) -> Self {
         Rules {
             stations: cfg.stations.clone(),
-            manual: cfg
-                .theodolites
-                .iter()
-                .filter(|(_, t)| !t.motorized)
-                .map(|(n, _)| n.clone())
-                .collect(),
+            manual: super::actions::manual_instruments(cfg).collect(),
             motion_while_reading: cfg.bench_time.motion_while_reading,
         }
     }

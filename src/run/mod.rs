@@ -405,12 +405,13 @@ async fn body(
         };
         match p {
             Progress::StepStart { step, attempt, .. } => {
-                if *attempt == 1 || !steps.contains_key(step) {
-                    step_index += 1;
-                }
+                // A step taken again keeps its index.
                 let index = match steps.get(step) {
                     Some((i, _)) if *attempt > 1 => *i,
-                    _ => step_index,
+                    _ => {
+                        step_index += 1;
+                        step_index
+                    }
                 };
                 steps.insert(*step, (index, *attempt));
                 let _ = events.log(&event(
